@@ -1,0 +1,83 @@
+"""Validation at the door: coerce arrays and check their shapes, naming the parameter."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError
+
+__all__ = ["as_points", "as_faces", "as_frames", "check_positive", "check_range"]
+
+
+def _shape_text(shape: tuple[int | None, ...]) -> str:
+    return "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+
+
+def as_points(value: Any, name: str, *, n: int | None = None, dim: int = 3) -> np.ndarray:
+    """Return ``value`` as a finite ``(n, dim) float64`` array or raise :class:`ConfigError`.
+
+    Parameters
+    ----------
+    value : array_like
+        The candidate points (mm).
+    name : str
+        The parameter name, used in the error message.
+    n : int, optional
+        The required number of rows.
+    dim : int
+        The required number of columns (3 by default).
+    """
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != dim or (n is not None and arr.shape[0] != n):
+        expected = _shape_text((n, dim))
+        raise ConfigError(f"{name}: expected an array of shape {expected}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name}: expected finite values, got NaN or infinity")
+    return arr
+
+
+def as_faces(value: Any, name: str, *, n_points: int | None = None, k: int = 3) -> np.ndarray:
+    """Return ``value`` as an ``(m, k) int64`` array of 0-based indices or raise."""
+    arr = np.asarray(value)
+    if arr.ndim != 2 or arr.shape[1] != k:
+        raise ConfigError(f"{name}: expected an array of shape (m, {k}), got shape {arr.shape}")
+    if arr.size and not np.issubdtype(arr.dtype, np.integer):
+        if not np.all(np.equal(np.mod(arr, 1), 0)):
+            raise ConfigError(f"{name}: expected integer indices, got dtype {arr.dtype}")
+    arr = arr.astype(np.int64)
+    if arr.size and arr.min() < 0:
+        raise ConfigError(f"{name}: expected 0-based indices >= 0, got minimum {arr.min()}")
+    if n_points is not None and arr.size and arr.max() >= n_points:
+        raise ConfigError(
+            f"{name}: expected indices < {n_points} (the number of points), got {arr.max()}"
+        )
+    return arr
+
+
+def as_frames(value: Any, name: str, *, n: int | None = None) -> np.ndarray:
+    """Return ``value`` as an ``(n, 3, 3) float64`` array of frames or raise."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim != 3 or arr.shape[1:] != (3, 3) or (n is not None and arr.shape[0] != n):
+        raise ConfigError(
+            f"{name}: expected an array of shape {_shape_text((n, 3, 3))}, got shape {arr.shape}"
+        )
+    return arr
+
+
+def check_positive(value: float, name: str, *, unit: str = "") -> float:
+    """Return ``float(value)`` if it is finite and > 0, else raise :class:`ConfigError`."""
+    v = float(value)
+    if not np.isfinite(v) or v <= 0:
+        raise ConfigError(f"{name}: expected a positive number{unit and ' (' + unit + ')'}, got {value!r}")
+    return v
+
+
+def check_range(value: float, name: str, lo: float, hi: float, *, unit: str = "") -> float:
+    """Return ``float(value)`` if ``lo <= value <= hi``, else raise :class:`ConfigError`."""
+    v = float(value)
+    if not np.isfinite(v) or v < lo or v > hi:
+        u = f" {unit}" if unit else ""
+        raise ConfigError(f"{name}: expected a value in [{lo}, {hi}]{u}, got {value!r}")
+    return v

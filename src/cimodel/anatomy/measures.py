@@ -1,0 +1,174 @@
+"""Clinical measures of a cochlea, computed from its landmark curves and lumen surface.
+
+The same function serves generator and shape-model instances, so the two are comparable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .generator import Cochlea
+
+__all__ = [
+    "CochleaMeasures",
+    "measure_cochlea",
+    "cochlear_frame",
+    "escude_cdl_lw",
+    "polyline_length",
+    "st_equivalent_diameter",
+    "compare_st_profile",
+    "ProfileComparison",
+]
+
+
+def polyline_length(points: np.ndarray) -> float:
+    """Length (mm) of a polyline ``(k, 3)``."""
+    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+
+
+def escude_cdl_lw(a_value_mm: float, angle_deg: float) -> float:
+    """Lateral-wall duct length at angle θ after Escudé et al. 2006: 2.62·A·ln(1 + θ/235°)."""
+    return 2.62 * a_value_mm * np.log1p(angle_deg / 235.0)
+
+
+@dataclass(frozen=True)
+class CochleaMeasures:
+    """Measures of one cochlea (mm, mm³, turns)."""
+
+    cdl_oc_mm: float
+    cdl_lw_mm: float
+    a_value_mm: float
+    b_value_mm: float
+    height_mm: float
+    turns: float
+    volume_mm3: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: float(v) for k, v in asdict(self).items()}
+
+
+def cochlear_frame(cochlea: Cochlea) -> np.ndarray:
+    """The 4×4 matrix taking the cochlea's coordinates into its cochlear coordinate system.
+
+    z is the modiolar axis (from the landmark), x points from the axis to the round-window
+    centre, the origin is on the axis at the round window's height.
+    """
+    c, z = cochlea.modiolar_axis
+    rw = cochlea.round_window_centre
+    d = rw - c
+    origin = c + np.dot(d, z) * z
+    x = rw - origin
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    m = np.eye(4)
+    m[:3, :3] = np.stack([x, y, z])
+    m[:3, 3] = -m[:3, :3] @ origin
+    return m
+
+
+def _unwrapped_angles(xy: np.ndarray) -> np.ndarray:
+    return np.degrees(np.unwrap(np.arctan2(xy[:, 1], xy[:, 0])))
+
+
+def _radius_at(angles: np.ndarray, radii: np.ndarray, target: float) -> float:
+    return float(np.interp(target, angles, radii))
+
+
+def measure_cochlea(cochlea: Cochlea) -> CochleaMeasures:
+    """Compute the duct lengths, A and B values, height, turns and lumen volume.
+
+    Parameters
+    ----------
+    cochlea : Cochlea
+
+    Returns
+    -------
+    CochleaMeasures
+        ``cdl_oc_mm`` and ``cdl_lw_mm`` are 3D arc lengths of the organ-of-Corti and
+        lateral-wall curves; ``a_value_mm`` = r(0°) + r(180°) and ``b_value_mm`` =
+        r(90°) + r(270°) of the lateral wall about the modiolar axis; ``turns`` is the
+        angle the lateral wall sweeps / 360°; ``height_mm`` the lumen's extent along the
+        axis; ``volume_mm3`` the lumen's enclosed volume.
+    """
+    m = cochlear_frame(cochlea)
+    lw = cochlea.landmarks["lateral_wall"] @ m[:3, :3].T + m[:3, 3]
+    ang = _unwrapped_angles(lw[:, :2])
+    if ang[-1] < ang[0]:  # a mirrored (left) ear turns the other way
+        ang = -ang
+    ang = ang - ang[0]
+    r = np.linalg.norm(lw[:, :2], axis=1)
+    a_val = _radius_at(ang, r, 0.0) + _radius_at(ang, r, 180.0)
+    b_val = _radius_at(ang, r, 90.0) + _radius_at(ang, r, 270.0)
+    lumen_z = cochlea.lumen.points @ m[2, :3] + m[2, 3]
+    return CochleaMeasures(
+        cdl_oc_mm=polyline_length(cochlea.landmarks["organ_of_corti"]),
+        cdl_lw_mm=polyline_length(cochlea.landmarks["lateral_wall"]),
+        a_value_mm=a_val,
+        b_value_mm=b_val,
+        height_mm=float(lumen_z.max() - lumen_z.min()),
+        turns=float(ang[-1] / 360.0),
+        volume_mm3=cochlea.lumen.volume,
+    )
+
+
+def st_equivalent_diameter(cochlea: Cochlea) -> tuple[np.ndarray, np.ndarray]:
+    """Scala tympani equivalent diameter along its centreline.
+
+    Each section ring of the scala tympani surface is a planar polygon; its area, projected
+    on the plane perpendicular to the local centreline tangent, gives the equivalent
+    diameter d = √(4·area/π) of the cross-section.
+
+    Returns
+    -------
+    depth_mm : (s,) float
+        Arc length along the ring-centroid curve from the round window (mm).
+    diameter_mm : (s,) float
+        Equivalent diameter at each ring (mm).
+    """
+    rings = cochlea.st_rings()
+    centres = rings.mean(axis=1)
+    # polygon area vector (normal * area) of every ring
+    r1 = np.roll(rings, -1, axis=1)
+    area_vec = 0.5 * np.cross(rings - centres[:, None], r1 - centres[:, None]).sum(axis=1)
+    tang = np.gradient(centres, axis=0)
+    tang /= np.linalg.norm(tang, axis=1, keepdims=True)
+    area = np.abs(np.einsum("ij,ij->i", area_vec, tang))
+    depth = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centres, axis=0), axis=1))])
+    return depth, np.sqrt(4.0 * area / np.pi)
+
+
+@dataclass(frozen=True)
+class ProfileComparison:
+    """The generator's scala tympani size profile against the MHH mean of 15 ears.
+
+    Depths are compared as fractions of the path length, because the MHH insertion path
+    (33 mm) and the generator's section-centroid path are different curves.
+    """
+
+    fraction: np.ndarray  # (s,) common grid of depth fractions
+    diameters_mm: np.ndarray  # (N, s)
+    depths_mm: np.ndarray  # (t,) MHH tabulated depths
+    reference_mm: np.ndarray  # (t,) MHH diameters
+    at_reference_mm: np.ndarray  # (t,) generator mean at the tabulated depths
+    reference: tuple
+    reference_length_mm: float
+    path_length_mm: np.ndarray  # (N,)
+
+
+def compare_st_profile(cochleae) -> ProfileComparison:
+    """Mean scala tympani equivalent diameter of ``cochleae`` against the MHH profile."""
+    from .parameters import MHH_PATH_LENGTH_MM, MHH_ST_PROFILE
+
+    frac = np.linspace(0.0, 1.0, 101)
+    rows, lengths = [], []
+    for c in cochleae:
+        s, d = st_equivalent_diameter(c)
+        rows.append(np.interp(frac, s / s[-1], d))
+        lengths.append(s[-1])
+    rows = np.array(rows)
+    ref = np.array(MHH_ST_PROFILE)
+    at = np.interp(ref[:, 0] / MHH_PATH_LENGTH_MM, frac, rows.mean(axis=0))
+    return ProfileComparison(frac, rows, ref[:, 0], ref[:, 1], at, MHH_ST_PROFILE,
+                             MHH_PATH_LENGTH_MM, np.array(lengths))

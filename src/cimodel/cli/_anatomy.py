@@ -1,0 +1,77 @@
+"""``cimodel anatomy …``: the parametric cochlea generator."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.table import Table
+
+from .._version import __version__
+from ..errors import ConfigError
+from ._common import console, staged_files, write_json
+
+app = typer.Typer(help="Parametric cochlea: sample, priors, profile.", no_args_is_help=True)
+
+
+@app.command("sample")
+def sample(
+    out: Path = typer.Option(..., "--out", "-o", help="Lumen surface to write (.stl, .ply, .vtk); FILE.json and FILE_st.<ext> beside it."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Draw the parameters from the priors with this seed (default: the prior means)."),
+    render: bool = typer.Option(False, "--render", help="Also render to FILE.png."),
+) -> None:
+    """Write one generator cochlea (lumen and scala tympani surfaces, parameters, measures)."""
+    from ..anatomy import build_cochlea, measure_cochlea, sample_cochlea
+    from ..io import write_surface
+
+    if out.suffix.lower() not in (".stl", ".ply", ".vtk"):
+        raise ConfigError(f"--out: expected a file ending in .stl, .ply or .vtk, got {str(out)!r}")
+    c = build_cochlea() if seed is None else sample_cochlea(seed)
+    st_path = out.with_name(out.stem + "_st" + out.suffix)
+    targets = [out, st_path, out.with_suffix(".json")] + ([out.with_suffix(".png")] if render else [])
+    with staged_files(*targets) as staged:
+        write_surface(staged[0], c.lumen)
+        write_surface(staged[1], c.scala_tympani)
+        write_json(staged[2], {"version": __version__, "command": "anatomy sample", "seed": seed,
+                               "synthetic": True, "parameters": c.metadata["parameters"],
+                               **measure_cochlea(c).as_dict(), "landmarks": dict(c.landmarks)})
+        if render:
+            from ..render import render_cochlea
+
+            render_cochlea(c, staged[3], title=f"parametric cochlea, seed {seed}")
+    console.print(f"wrote {out}, {st_path} and {out.with_suffix('.json')}")
+
+
+@app.command("priors")
+def priors() -> None:
+    """List the generator's parameters, their priors and sources."""
+    from ..anatomy import DEFAULT_PRIORS
+
+    table = Table("parameter", "mean", "SD", "source")
+    for name, p in DEFAULT_PRIORS.items():
+        table.add_row(name, f"{p.mean:g}", f"{p.sd:g}", p.source)
+    console.print(table)
+
+
+@app.command("profile")
+def profile(
+    out: Path = typer.Option(..., "--out", "-o", help="The comparison plot to write (.png)."),
+    n: int = typer.Option(200, "--n", help="Generator samples to average."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the first sample (samples use seed, seed+1, …)."),
+) -> None:
+    """Compare the scala tympani size profile with the real mean of 15 ears (MHH)."""
+    from ..anatomy import sample_cochlea
+    from ..anatomy.measures import compare_st_profile
+    from ..render import plot_st_profile
+
+    if n < 1:
+        raise ConfigError(f"--n: expected at least 1 sample, got {n}")
+    cmp = compare_st_profile([sample_cochlea(seed + i) for i in range(n)])
+    with staged_files(out) as (tmp,):
+        plot_st_profile(tmp, cmp.fraction, cmp.diameters_mm, cmp.reference, cmp.reference_length_mm)
+    table = Table("depth (mm of 33)", "MHH (mm)", "generator (mm)", "difference %")
+    for d, r, g in zip(cmp.depths_mm, cmp.reference_mm, cmp.at_reference_mm):
+        table.add_row(f"{d:g}", f"{r:.2f}", f"{g:.3f}", f"{100 * (g / r - 1):+.1f}")
+    console.print(table)
+    console.print(f"wrote {out}")

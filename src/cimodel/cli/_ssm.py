@@ -1,0 +1,168 @@
+"""``cimodel ssm …``: build, inspect and sample statistical shape models."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from .._version import __version__
+from ..errors import ConfigError
+from ._common import console, parse_weights, staged_files, write_json
+
+app = typer.Typer(help="Statistical shape model: build, info, sample, modes.", no_args_is_help=True)
+
+_SURFACE_EXTS = (".stl", ".ply", ".vtk")
+
+
+def _load(model: Optional[Path]):
+    from ..ssm import default_model, load_shape_model
+
+    return default_model() if model is None else load_shape_model(model)
+
+
+@app.command("build")
+def build(
+    out: Path = typer.Option(..., "--out", "-o", help="The model file to write (.npz)."),
+    samples: int = typer.Option(17, "--samples", "-n", help="Generator samples to train on (default 17, as the paper's 17 ears)."),
+    seed: int = typer.Option(2018, "--seed", help="Seed of the generator samples (the shipped model uses 2018)."),
+    shapes: Optional[Path] = typer.Option(None, "--shapes", help="Build from a folder of corresponded surfaces (STL, PLY or VTK) instead."),
+    alignment: str = typer.Option("rigid", "--alignment", help="Procrustes alignment: rigid (keeps size) or similarity."),
+    variance: float = typer.Option(0.995, "--variance", help="Share of the variance the kept modes explain."),
+) -> None:
+    """Build a shape model from generator samples, or from your corresponded surfaces."""
+    from ..ssm import build_model_from_surfaces, build_synthetic_model
+
+    if alignment not in ("rigid", "similarity"):
+        raise ConfigError(f"--alignment: expected 'rigid' or 'similarity', got {alignment!r}")
+    if out.suffix != ".npz":
+        raise ConfigError(f"--out: expected a file name ending in .npz, got {str(out)!r}")
+    if samples < 3:
+        raise ConfigError(f"--samples: expected at least 3, got {samples}")
+    if shapes is not None:
+        model = build_model_from_surfaces(shapes, alignment=alignment, variance_kept=variance)
+    else:
+        model = build_synthetic_model(samples, seed, alignment=alignment, variance_kept=variance)
+    model.save(out)
+    console.print(f"wrote {out}: {model.n_modes} modes, {len(model.training)} training shapes, "
+                  f"{100 * model.explained_variance_ratio.sum():.2f} % of the variance")
+
+
+@app.command("info")
+def info(
+    model_file: Optional[Path] = typer.Argument(None, help="A model file (.npz); default: the shipped model."),
+    metrics: bool = typer.Option(False, "--metrics", help="Also compute compactness, generalisation and specificity (Styner 2003)."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the figures to this JSON file."),
+) -> None:
+    """Show a model's modes, the variance they explain and where the model came from."""
+    model = _load(model_file)
+    meta = model.metadata
+    console.print(f"[bold]{meta.get('name', model_file)}[/]  cimodel {meta.get('version')}  "
+                  f"alignment {model.alignment}  units {meta.get('units')}")
+    console.print(f"synthetic: {meta.get('synthetic')}  training: {meta.get('training_set')}")
+    table = Table("mode", "1 SD: RMS per point (mm)", "variance %", "cumulative %")
+    ratio = model.explained_variance_ratio
+    cum = ratio.cumsum()
+    rms = model.std / np.sqrt(len(model.mean))
+    for i in range(model.n_modes):
+        table.add_row(str(i + 1), f"{rms[i]:.4f}", f"{100 * ratio[i]:.2f}", f"{100 * cum[i]:.2f}")
+    report = {"name": meta.get("name"), "modes": model.n_modes, "std_mm": model.std.tolist(),
+              "explained_variance_ratio": ratio.tolist(), "metadata": dict(meta)}
+    if metrics:
+        from ..ssm import model_metrics
+
+        mm = model_metrics(model)
+        table = _with_metrics(model, mm)
+        report["metrics"] = mm.as_dict()
+    console.print(table)
+    if json_out is not None:
+        with staged_files(json_out) as (tmp,):
+            write_json(tmp, report)
+
+
+def _with_metrics(model, mm) -> Table:
+    table = Table("mode", "1 SD: RMS per point (mm)", "variance %", "compactness %",
+                  "generalisation (mm)", "specificity (mm)")
+    ratio = model.explained_variance_ratio
+    rms = model.std / np.sqrt(len(model.mean))
+    for i in range(model.n_modes):
+        table.add_row(str(i + 1), f"{rms[i]:.4f}", f"{100 * ratio[i]:.2f}",
+                      f"{100 * mm.compactness[i]:.2f}", f"{mm.generalisation_mm[i]:.4f}",
+                      f"{mm.specificity_mm[i]:.4f}")
+    return table
+
+
+@app.command("sample")
+def sample(
+    out: Path = typer.Option(..., "--out", "-o", help="Surface to write: FILE.stl, FILE.ply or FILE.vtk; FILE.json is written beside it."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Draw the mode weights from N(0, 1), truncated at ±3 SD, with this seed."),
+    weights: Optional[str] = typer.Option(None, "--weights", help="Mode weights in SD units, comma-separated (missing modes are 0)."),
+    model_file: Optional[Path] = typer.Option(None, "--model", help="A model file (.npz); default: the shipped model."),
+    clip: bool = typer.Option(False, "--clip", help="Clip weights beyond ±3 SD to the bound (with a warning) instead of failing."),
+    render: bool = typer.Option(False, "--render", help="Also render the instance to FILE.png."),
+) -> None:
+    """Write one shape-model instance: the lumen surface and FILE.json (landmarks, measures)."""
+    from ..anatomy import measure_cochlea
+    from ..io import write_surface
+
+    if (seed is None) == (weights is None):
+        raise ConfigError("--seed / --weights: expected exactly one of them, got "
+                          + ("both" if seed is not None else "neither"))
+    if out.suffix.lower() not in _SURFACE_EXTS:
+        raise ConfigError(f"--out: expected a file ending in one of {list(_SURFACE_EXTS)}, got {str(out)!r}")
+    model = _load(model_file)
+    w = model.sample_weights(seed) if seed is not None else parse_weights(weights)
+    w = model.check_weights(w, clip=clip)
+    record = {
+        "version": __version__,
+        "command": "ssm sample",
+        "seed": seed,
+        "mode_weights": w.tolist(),
+        "model": {"name": model.metadata.get("name"), "file": str(model_file) if model_file else "default",
+                  "synthetic": model.metadata.get("synthetic")},
+        "config": {"clip": clip, "bound_sd": 3.0},
+        "units": "mm",
+    }
+    json_path = out.with_suffix(".json")
+    targets = [out, json_path] + ([out.with_suffix(".png")] if render else [])
+    with staged_files(*targets) as staged:
+        if model.has_cochlea:
+            cochlea = model.instance(w)
+            write_surface(staged[0], cochlea.lumen)
+            record.update(measure_cochlea(cochlea).as_dict())
+            record["round_window"] = {"centre": cochlea.round_window_centre, "normal": cochlea.round_window_normal}
+            record["landmarks"] = dict(cochlea.landmarks)
+            if render:
+                from ..render import render_cochlea
+
+                render_cochlea(cochlea, staged[2], title=f"cimodel {__version__}: weights {', '.join(f'{x:.2f}' for x in w[:4])}")
+        else:
+            surf = model.instance_surface(w)
+            write_surface(staged[0], surf)
+            record["volume_mm3"] = surf.volume
+            if render:
+                raise ConfigError("--render: this model has no landmarks to render; drop --render")
+        write_json(staged[1], record)
+    console.print(f"wrote {out} and {json_path}")
+
+
+@app.command("modes")
+def modes(
+    out: Path = typer.Option(..., "--out", "-o", help="The picture to write (.png)."),
+    model_file: Optional[Path] = typer.Option(None, "--model", help="A model file (.npz); default: the shipped model."),
+    n: int = typer.Option(3, "--modes", help="How many modes to show."),
+    sd: float = typer.Option(1.0, "--sd", help="How many SD to go along each mode."),
+) -> None:
+    """Render the mean shape and ±SD along the first modes (the paper's Fig. 2)."""
+    from ..render import render_modes
+
+    if n < 1:
+        raise ConfigError(f"--modes: expected at least 1, got {n}")
+    model = _load(model_file)
+    model.check_weights([sd])
+    with staged_files(out) as (tmp,):
+        render_modes(model, tmp, modes=n, sd=sd)
+    console.print(f"wrote {out}")

@@ -1,0 +1,5 @@
+"""Pictures: offscreen renders (pyvista) and plots (matplotlib), written as PNG."""
+
+from .scenes import plot_st_profile, render_cochlea, render_modes
+
+__all__ = ["plot_st_profile", "render_cochlea", "render_modes"]

@@ -1,0 +1,59 @@
+"""Stage 1b: the statistical shape model of the cochlea (Procrustes + PCA).
+
+The default model ships with the package: 17 synthetic training cochleae (as the paper's 17
+ears) drawn from the parametric generator with seed 2018. It is synthetic: no scans.
+"""
+
+from __future__ import annotations
+
+from importlib.resources import files
+from pathlib import Path
+
+from .build import DEFAULT_SAMPLES, DEFAULT_SEED, build_model_from_surfaces, build_synthetic_model
+from .metrics import ModelMetrics, model_metrics
+from .model import (
+    ShapeLayout,
+    ShapeModel,
+    WeightsClippedWarning,
+    build_shape_model,
+    load_shape_model,
+    pca_model,
+    shape_vector,
+)
+from .procrustes import fit_transform, generalised_procrustes
+
+__all__ = [
+    "DEFAULT_SAMPLES",
+    "DEFAULT_SEED",
+    "ModelMetrics",
+    "ShapeLayout",
+    "ShapeModel",
+    "WeightsClippedWarning",
+    "build_model_from_surfaces",
+    "build_shape_model",
+    "build_synthetic_model",
+    "default_model",
+    "default_model_path",
+    "fit_transform",
+    "generalised_procrustes",
+    "load_shape_model",
+    "model_metrics",
+    "pca_model",
+    "shape_vector",
+]
+
+
+def default_model_path() -> Path:
+    """Path of the shape model shipped with the package."""
+    return Path(str(files("cimodel") / "data" / "default_ssm.npz"))
+
+
+_DEFAULT: ShapeModel | None = None
+
+
+def default_model() -> ShapeModel:
+    """The shipped default shape model (loaded once per process)."""
+    global _DEFAULT
+    if _DEFAULT is None:
+        _DEFAULT = load_shape_model(default_model_path())
+    return _DEFAULT

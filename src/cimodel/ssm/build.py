@@ -1,0 +1,126 @@
+"""Building shape models: from the parametric generator, or from a user's surfaces."""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..anatomy import DEFAULT_PRIORS, Resolution, sample_cochlea
+from ..anatomy.generator import Cochlea
+from ..errors import ShapeModelError
+from ..geometry.surface import TriSurface
+from ..io.surfaces import read_surface
+from .model import ShapeLayout, ShapeModel, build_shape_model, pca_model
+from .procrustes import Alignment, generalised_procrustes
+
+__all__ = ["build_synthetic_model", "build_model_from_surfaces", "DEFAULT_SEED", "DEFAULT_SAMPLES"]
+
+logger = logging.getLogger(__name__)
+
+#: The default model: 17 training shapes, as the 17 µCT ears of Mangado et al. 2018.
+DEFAULT_SAMPLES = 17
+DEFAULT_SEED = 2018
+
+
+def build_synthetic_model(
+    n_samples: int = DEFAULT_SAMPLES,
+    seed: int = DEFAULT_SEED,
+    *,
+    resolution: Resolution | None = None,
+    alignment: Alignment = "rigid",
+    variance_kept: float = 0.995,
+) -> ShapeModel:
+    """Build a shape model trained on parametric cochleae drawn from the default priors.
+
+    Sample i is drawn with the i-th child of ``numpy.random.SeedSequence(seed)``, so a model
+    is reproducible from ``(n_samples, seed)`` and its first samples do not depend on
+    ``n_samples``.
+    """
+    if int(n_samples) < 3:
+        raise ShapeModelError(f"n_samples: expected at least 3 training shapes, got {n_samples}")
+    children = np.random.SeedSequence(int(seed)).spawn(int(n_samples))
+    shapes = [sample_cochlea(np.random.default_rng(c), resolution) for c in children]
+    meta: dict[str, Any] = {
+        "name": f"synthetic-{n_samples}-seed{seed}",
+        "synthetic": True,
+        "training_set": (
+            f"{n_samples} parametric cochleae drawn with seed {seed} from priors calibrated to "
+            "published anatomy (cimodel.anatomy.DEFAULT_PRIORS); no scans. The scala tympani "
+            "size profile follows the mean of 15 ears of Hannover Medical School (Froehlich "
+            "et al. 2024, PLOS ONE; Schurzig et al. 2021, Life; CC BY 4.0)"
+        ),
+        "seed": int(seed),
+        "n_samples": int(n_samples),
+        "training_parameters": [s.metadata["parameters"] for s in shapes],
+        "rejected_draws": int(sum(s.metadata["rejected_draws"] for s in shapes)),
+        "priors": {k: {"mean": p.mean, "sd": p.sd, "source": p.source} for k, p in DEFAULT_PRIORS.items()},
+        "resolution": (resolution or Resolution()).__dict__,
+        "coordinate_system": "consensus cochlear (Verbist 2010): z modiolar axis to the apex, "
+        "x through the round window; right ear",
+    }
+    return build_shape_model(shapes, alignment=alignment, variance_kept=variance_kept, metadata=meta)
+
+
+def _surface_files(folder: Path) -> list[Path]:
+    exts = {".stl", ".ply", ".vtk"}
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in exts and not p.name.startswith("."))
+    return files
+
+
+def build_model_from_surfaces(
+    folder: str | os.PathLike,
+    *,
+    alignment: Alignment = "rigid",
+    variance_kept: float = 0.98,
+) -> ShapeModel:
+    """Build a shape model from a folder of corresponded surfaces (STL, PLY or VTK).
+
+    Every file must have the same vertex count and connectivity (for STL: the same
+    triangles in the same order). The model has a single ``lumen`` block: its instances are
+    surfaces (:meth:`ShapeModel.instance_surface`), without the scala tympani and landmarks
+    the generator's models carry.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ShapeModelError(f"shapes: expected a folder of surfaces, got {str(folder)!r}")
+    files = _surface_files(folder)
+    if len(files) < 3:
+        raise ShapeModelError(
+            f"shapes: expected at least 3 surface files (.stl, .ply, .vtk) in {str(folder)!r}, "
+            f"found {len(files)}"
+        )
+    surfaces = [read_surface(f) for f in files]
+    ref = surfaces[0]
+    for f, s in zip(files[1:], surfaces[1:]):
+        if s.points.shape != ref.points.shape or not np.array_equal(s.faces, ref.faces):
+            raise ShapeModelError(
+                f"shapes: {f.name} does not have the connectivity of {files[0].name} "
+                f"({len(s.points)} vs {len(ref.points)} vertices, or different triangles); "
+                "corresponded surfaces are expected"
+            )
+    x = np.stack([s.points for s in surfaces])
+    aligned, mean, _ = generalised_procrustes(x, alignment)
+    layout = ShapeLayout(
+        blocks=(("lumen", len(ref.points)),),
+        lumen_faces=np.asarray(ref.faces),
+        st_faces=np.zeros((0, 3), dtype=np.int64),
+        lumen_regions={},
+        st_regions={},
+        st_grid=(0, 0),
+    )
+    return pca_model(aligned, mean, layout, alignment=alignment, variance_kept=variance_kept,
+                     metadata={
+        "name": f"user-{folder.name}",
+        "synthetic": False,
+        "training_set": f"{len(files)} corresponded surfaces from {folder.name}: "
+        + ", ".join(f.name for f in files),
+    })
+
+
+def surface_of(cochlea_or_surface: Cochlea | TriSurface) -> TriSurface:
+    """The lumen surface of a cochlea, or the surface itself."""
+    return cochlea_or_surface.lumen if isinstance(cochlea_or_surface, Cochlea) else cochlea_or_surface

@@ -1,0 +1,488 @@
+"""The statistical shape model (SSM): Procrustes + PCA on corresponded cochleae.
+
+As in section 2.1 of Mangado et al. (after Cootes et al. 1995): every training shape is a
+vector of corresponded points; the model is the mean shape plus the principal modes of
+variation, and an instance is ``x = mean + Σ_i w_i · σ_i · φ_i`` with the weights ``w_i`` in
+units of the mode's standard deviation ``σ_i``.
+
+The shape vector stacks the lumen surface, the scala tympani surface and the landmark
+curves, so every instance carries its landmarks.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+import warnings
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .._version import __version__
+from ..anatomy.generator import LANDMARK_NAMES, Cochlea
+from ..errors import ShapeModelError
+from ..geometry.surface import TriSurface
+from .procrustes import Alignment, apply_transform, fit_transform, generalised_procrustes
+
+__all__ = [
+    "ShapeLayout",
+    "ShapeModel",
+    "WeightsClippedWarning",
+    "shape_vector",
+    "build_shape_model",
+    "pca_model",
+    "load_shape_model",
+    "FORMAT_VERSION",
+]
+
+logger = logging.getLogger(__name__)
+
+FORMAT_VERSION = 1
+
+
+class WeightsClippedWarning(UserWarning):
+    """Mode weights beyond the bound were clipped to it."""
+
+
+@dataclass(frozen=True)
+class ShapeLayout:
+    """How a shape vector is cut into the surfaces and landmark curves of a cochlea.
+
+    Attributes
+    ----------
+    blocks : tuple of (name, count)
+        Consecutive blocks of points: ``"lumen"``, ``"scala_tympani"``, then each landmark.
+    lumen_faces, st_faces : (m, 3) int
+    lumen_regions, st_regions : Mapping[str, (k,) int]
+    st_grid : (int, int)
+    """
+
+    blocks: tuple[tuple[str, int], ...]
+    lumen_faces: np.ndarray
+    st_faces: np.ndarray
+    lumen_regions: Mapping[str, np.ndarray]
+    st_regions: Mapping[str, np.ndarray]
+    st_grid: tuple[int, int]
+
+    @property
+    def n_points(self) -> int:
+        return sum(n for _, n in self.blocks)
+
+    def slices(self) -> dict[str, slice]:
+        out, start = {}, 0
+        for name, n in self.blocks:
+            out[name] = slice(start, start + n)
+            start += n
+        return out
+
+    @classmethod
+    def of(cls, cochlea: Cochlea) -> "ShapeLayout":
+        blocks = [("lumen", len(cochlea.lumen.points)), ("scala_tympani", len(cochlea.scala_tympani.points))]
+        blocks += [(n, len(cochlea.landmarks[n])) for n in LANDMARK_NAMES]
+        return cls(
+            blocks=tuple(blocks),
+            lumen_faces=np.asarray(cochlea.lumen.faces),
+            st_faces=np.asarray(cochlea.scala_tympani.faces),
+            lumen_regions=dict(cochlea.lumen.regions),
+            st_regions=dict(cochlea.scala_tympani.regions),
+            st_grid=tuple(cochlea.st_grid),
+        )
+
+    def same_as(self, other: "ShapeLayout") -> bool:
+        return (
+            self.blocks == other.blocks
+            and np.array_equal(self.lumen_faces, other.lumen_faces)
+            and np.array_equal(self.st_faces, other.st_faces)
+        )
+
+    def cochlea(self, points: np.ndarray, metadata: Mapping[str, Any]) -> Cochlea:
+        sl = self.slices()
+        return Cochlea(
+            lumen=TriSurface(points[sl["lumen"]], self.lumen_faces, self.lumen_regions),
+            scala_tympani=TriSurface(points[sl["scala_tympani"]], self.st_faces, self.st_regions),
+            landmarks={n: points[sl[n]] for n in LANDMARK_NAMES},
+            st_grid=self.st_grid,
+            metadata=metadata,
+        )
+
+
+def shape_vector(cochlea: Cochlea) -> np.ndarray:
+    """All points of a cochlea in shape-vector order ``(P, 3)``."""
+    parts = [cochlea.lumen.points, cochlea.scala_tympani.points]
+    parts += [cochlea.landmarks[n] for n in LANDMARK_NAMES]
+    return np.concatenate(parts)
+
+
+@dataclass(frozen=True, repr=False)
+class ShapeModel:
+    """A statistical shape model of the cochlea.
+
+    Attributes
+    ----------
+    mean : (P, 3) float, mm
+        Mean shape.
+    modes : (k, P, 3) float
+        Unit-norm principal modes (as shape vectors).
+    std : (k,) float, mm
+        Standard deviation of each mode (square root of its variance).
+    total_variance : float, mm²
+        Variance of the training set over all modes (for the share each mode explains).
+    training : (N, P, 3) float, mm
+        The aligned training shapes (for the metrics). A saved model keeps them as their
+        coefficients on the kept modes, so after loading they are the reconstructions.
+    layout : ShapeLayout
+    metadata : Mapping[str, Any]
+        ``version``, ``units``, ``synthetic``, ``training_set``, ``alignment``,
+        ``variance_kept`` and whatever the builder recorded.
+    """
+
+    mean: np.ndarray
+    modes: np.ndarray
+    std: np.ndarray
+    total_variance: float
+    training: np.ndarray
+    layout: ShapeLayout
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
+        for name in ("mean", "modes", "std", "training"):
+            arr = np.asarray(getattr(self, name), dtype=np.float64)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        if self.modes.shape[1:] != self.mean.shape or len(self.std) != len(self.modes):
+            raise ShapeModelError(
+                f"modes: expected shape (k, {self.mean.shape[0]}, 3) with k = len(std) = "
+                f"{len(self.std)}, got {self.modes.shape}"
+            )
+
+    def __repr__(self) -> str:
+        return (
+            f"ShapeModel(modes={self.n_modes}, points={len(self.mean)}, "
+            f"training={len(self.training)}, synthetic={self.metadata.get('synthetic')})"
+        )
+
+    @property
+    def n_modes(self) -> int:
+        return len(self.std)
+
+    @property
+    def alignment(self) -> Alignment:
+        return self.metadata.get("alignment", "rigid")
+
+    @property
+    def explained_variance_ratio(self) -> np.ndarray:
+        """Share of the training variance each mode explains ``(k,)``."""
+        return self.std**2 / self.total_variance
+
+    # ------------------------------------------------------------------ instances
+    def check_weights(self, weights: Sequence[float], *, bound: float = 3.0, clip: bool = False) -> np.ndarray:
+        """Validate mode weights (in SD units), padding missing modes with zeros.
+
+        Raises
+        ------
+        ShapeModelError
+            If there are more weights than modes, or a weight exceeds ``±bound`` and
+            ``clip`` is false (the message names the mode and the bound). With ``clip`` the
+            weight is set to the bound and a :class:`WeightsClippedWarning` is issued.
+        """
+        w = np.asarray(weights, dtype=np.float64).ravel()
+        if len(w) > self.n_modes:
+            raise ShapeModelError(
+                f"weights: expected at most {self.n_modes} values (the model's modes), got {len(w)}"
+            )
+        if not np.all(np.isfinite(w)):
+            raise ShapeModelError("weights: expected finite numbers, got NaN or infinity")
+        w = np.concatenate([w, np.zeros(self.n_modes - len(w))])
+        out = np.abs(w) > bound
+        if out.any():
+            i = int(np.flatnonzero(out)[0])
+            msg = (
+                f"weights: mode {i + 1} has weight {w[i]:g} SD, beyond the bound of ±{bound:g} SD"
+            )
+            if not clip:
+                raise ShapeModelError(msg + " (clip to the bound with clip=True / --clip)")
+            warnings.warn(msg + "; clipped to the bound", WeightsClippedWarning, stacklevel=3)
+            logger.warning("%s; clipped to the bound", msg)
+            w = np.clip(w, -bound, bound)
+        return w
+
+    def instance_points(self, weights: Sequence[float], *, bound: float = 3.0, clip: bool = False) -> np.ndarray:
+        """The shape vector ``(P, 3)`` for mode weights in SD units."""
+        w = self.check_weights(weights, bound=bound, clip=clip)
+        return self.mean + np.tensordot(w * self.std, self.modes, axes=1)
+
+    def instance(self, weights: Sequence[float] = (), *, bound: float = 3.0, clip: bool = False) -> Cochlea:
+        """The cochlea for mode weights in SD units (missing modes are 0; ``()`` is the mean)."""
+        if not self.has_cochlea:
+            raise ShapeModelError(
+                "this model was built from plain surfaces: it has no scala tympani or landmarks; "
+                "use instance_surface()"
+            )
+        w = self.check_weights(weights, bound=bound, clip=clip)
+        pts = self.mean + np.tensordot(w * self.std, self.modes, axes=1)
+        meta = {
+            "source": "ssm",
+            "synthetic": bool(self.metadata.get("synthetic", False)),
+            "mode_weights": w.tolist(),
+            "ssm": self.metadata.get("name", "unnamed"),
+            "cimodel_version": __version__,
+        }
+        return self.layout.cochlea(pts, meta)
+
+    @property
+    def has_cochlea(self) -> bool:
+        """True if instances are full cochleae (surfaces and landmarks), not just a surface."""
+        names = [n for n, _ in self.layout.blocks]
+        return names[:2] == ["lumen", "scala_tympani"] and all(n in names for n in LANDMARK_NAMES)
+
+    def instance_surface(self, weights: Sequence[float] = (), *, bound: float = 3.0, clip: bool = False) -> TriSurface:
+        """The lumen surface of the instance for mode weights in SD units."""
+        pts = self.instance_points(weights, bound=bound, clip=clip)
+        sl = self.layout.slices()["lumen"]
+        return TriSurface(pts[sl], self.layout.lumen_faces, self.layout.lumen_regions)
+
+    def sample_weights(self, seed: int | np.random.Generator, *, bound: float = 3.0) -> np.ndarray:
+        """Draw weights from N(0, 1) per mode, truncated at ``±bound`` (reproducible by seed)."""
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        w = rng.standard_normal(self.n_modes)
+        bad = np.abs(w) > bound
+        while bad.any():
+            w[bad] = rng.standard_normal(int(bad.sum()))
+            bad = np.abs(w) > bound
+        return w
+
+    # ------------------------------------------------------------------ projection
+    def project(self, shape: Cochlea | np.ndarray, *, n_modes: int | None = None, align: bool = True):
+        """Project a corresponded shape onto the model.
+
+        Parameters
+        ----------
+        shape : Cochlea or (P, 3) float
+            A shape with the model's layout.
+        n_modes : int, optional
+            Use only the first modes (default all).
+        align : bool
+            First align the shape to the mean with the model's alignment.
+
+        Returns
+        -------
+        weights : (k,) float
+            In SD units (not bounded).
+        pose : (4, 4) float
+            The matrix that took the shape into the model frame.
+        residual_mm : float
+            RMS distance between the aligned shape and its reconstruction.
+        """
+        x = shape_vector(shape) if isinstance(shape, Cochlea) else np.asarray(shape, dtype=np.float64)
+        if x.shape != self.mean.shape:
+            raise ShapeModelError(
+                f"shape: expected {self.mean.shape[0]} corresponded points (the model's layout), "
+                f"got shape {x.shape}"
+            )
+        k = self.n_modes if n_modes is None else int(n_modes)
+        pose = fit_transform(x, self.mean, self.alignment) if align else np.eye(4)
+        xa = apply_transform(pose, x)
+        coeff = np.tensordot(self.modes[:k], xa - self.mean, axes=([1, 2], [0, 1]))
+        recon = self.mean + np.tensordot(coeff, self.modes[:k], axes=1)
+        resid = float(np.sqrt(((recon - xa) ** 2).sum(axis=1).mean()))
+        w = np.zeros(self.n_modes)
+        w[:k] = coeff / self.std[:k]
+        return w, pose, resid
+
+    def training_coefficients(self) -> np.ndarray:
+        """Coefficients (mm, not SD units) of the aligned training shapes on the modes ``(N, k)``."""
+        return np.tensordot(self.training - self.mean, self.modes, axes=([1, 2], [1, 2]))
+
+    def training_residual_rms(self) -> float:
+        """RMS distance (mm) between the training shapes and their reconstruction by the modes."""
+        recon = self.mean + np.tensordot(self.training_coefficients(), self.modes, axes=1)
+        return float(np.sqrt(((recon - self.training) ** 2).sum(axis=-1).mean()))
+
+    # ------------------------------------------------------------------ I/O
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the model to ``.npz`` (atomically: a temporary file, then a rename)."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            raise ShapeModelError(f"path: expected a file name ending in .npz, got {str(path)!r}")
+        lay = self.layout
+        arrays = {
+            "mean": self.mean,
+            "modes": self.modes,
+            "std": self.std,
+            "total_variance": np.array(self.total_variance),
+            # The aligned training shapes, stored by their coefficients on the kept modes
+            # (exact when every mode is kept; the residual RMS is recorded in the header).
+            "training_coefficients": self.training_coefficients(),
+            "lumen_faces": lay.lumen_faces.astype(np.int32),
+            "st_faces": lay.st_faces.astype(np.int32),
+        }
+        for k, v in lay.lumen_regions.items():
+            arrays[f"lumen_region__{k}"] = np.asarray(v, dtype=np.int32)
+        for k, v in lay.st_regions.items():
+            arrays[f"st_region__{k}"] = np.asarray(v, dtype=np.int32)
+        header = {
+            "format": "cimodel-ssm",
+            "format_version": FORMAT_VERSION,
+            "blocks": [list(b) for b in lay.blocks],
+            "st_grid": list(lay.st_grid),
+            "metadata": dict(self.metadata),
+            "training_residual_rms_mm": self.training_residual_rms(),
+        }
+        arrays["header"] = np.array(json.dumps(header))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
+        os.close(fd)
+        try:
+            np.savez_compressed(tmp, **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+
+def load_shape_model(path: str | os.PathLike | None = None) -> ShapeModel:
+    """Read a model written by :meth:`ShapeModel.save`; without a path, the default model."""
+    if path is None:
+        from . import default_model_path
+
+        path = default_model_path()
+    path = Path(path)
+    if not path.is_file():
+        raise ShapeModelError(f"path: no shape-model file at {str(path)!r}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            header = json.loads(str(z["header"]))
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, KeyError) as exc:
+        raise ShapeModelError(f"path: {str(path)!r} is not a cimodel shape-model file ({exc})") from exc
+    if header.get("format") != "cimodel-ssm":
+        raise ShapeModelError(f"path: {str(path)!r} is not a cimodel shape-model file")
+    if header.get("format_version", 0) > FORMAT_VERSION:
+        raise ShapeModelError(
+            f"path: {str(path)!r} has format version {header['format_version']}, newer than this "
+            f"cimodel reads ({FORMAT_VERSION}); upgrade cimodel"
+        )
+    layout = ShapeLayout(
+        blocks=tuple((str(n), int(c)) for n, c in header["blocks"]),
+        lumen_faces=data["lumen_faces"].astype(np.int64),
+        st_faces=data["st_faces"].astype(np.int64),
+        lumen_regions={k.split("__", 1)[1]: v.astype(np.int64) for k, v in data.items() if k.startswith("lumen_region__")},
+        st_regions={k.split("__", 1)[1]: v.astype(np.int64) for k, v in data.items() if k.startswith("st_region__")},
+        st_grid=tuple(header["st_grid"]),
+    )
+    return ShapeModel(
+        mean=data["mean"],
+        modes=data["modes"],
+        std=data["std"],
+        total_variance=float(data["total_variance"]),
+        training=data["mean"] + np.tensordot(data["training_coefficients"], data["modes"], axes=1),
+        layout=layout,
+        metadata=header["metadata"],
+    )
+
+
+def build_shape_model(
+    shapes: Sequence[Cochlea],
+    *,
+    alignment: Alignment = "rigid",
+    variance_kept: float = 0.98,
+    max_modes: int | None = None,
+    metadata: Mapping[str, Any] | None = None,
+) -> ShapeModel:
+    """Build a shape model from corresponded cochleae (Procrustes, then PCA).
+
+    Parameters
+    ----------
+    shapes : sequence of Cochlea
+        At least 3 shapes with the same layout (vertex counts and connectivity).
+    alignment : {"rigid", "similarity"}
+        Generalised Procrustes alignment. ``"rigid"`` (default) keeps size as a mode of
+        variation; ``"similarity"`` removes it (the instances then have the mean size).
+    variance_kept : float in (0, 1]
+        Keep the fewest modes whose cumulative share of the variance reaches this.
+    max_modes : int, optional
+        Keep at most this many modes.
+    metadata : mapping, optional
+        Recorded in the model (``training_set``, ``synthetic``, ...).
+
+    Returns
+    -------
+    ShapeModel
+    """
+    if not 0.0 < float(variance_kept) <= 1.0:
+        raise ShapeModelError(f"variance_kept: expected a value in (0, 1], got {variance_kept!r}")
+    if len(shapes) < 3:
+        raise ShapeModelError(f"shapes: expected at least 3 training shapes, got {len(shapes)}")
+    layout = ShapeLayout.of(shapes[0])
+    for i, s in enumerate(shapes[1:], start=1):
+        if not layout.same_as(ShapeLayout.of(s)):
+            raise ShapeModelError(
+                f"shapes[{i}]: expected the same vertex counts and connectivity as shapes[0] "
+                f"(corresponded shapes), got a different layout"
+            )
+    x = np.stack([shape_vector(s) for s in shapes])
+    aligned, mean, _ = generalised_procrustes(x, alignment)
+    return pca_model(aligned, mean, layout, alignment=alignment, variance_kept=variance_kept,
+                     max_modes=max_modes, metadata=metadata)
+
+
+def pca_model(
+    aligned: np.ndarray,
+    mean: np.ndarray,
+    layout: ShapeLayout,
+    *,
+    alignment: Alignment,
+    variance_kept: float = 0.98,
+    max_modes: int | None = None,
+    metadata: Mapping[str, Any] | None = None,
+) -> ShapeModel:
+    """PCA of aligned shapes ``(N, P, 3)`` about their mean ``(P, 3)``: the model."""
+    if not 0.0 < float(variance_kept) <= 1.0:
+        raise ShapeModelError(f"variance_kept: expected a value in (0, 1], got {variance_kept!r}")
+    n, p, _ = aligned.shape
+    d = (aligned - mean).reshape(n, -1)
+    _, sv, vt = np.linalg.svd(d, full_matrices=False)
+    var = sv**2 / (n - 1)
+    total = float(var.sum())
+    keep = var > 1e-18 * max(total, 1e-300)
+    var, vt = var[keep], vt[keep]
+    cum = np.cumsum(var) / total
+    k = min(int(np.searchsorted(cum, float(variance_kept) - 1e-12) + 1), len(var))
+    if max_modes is not None:
+        k = min(k, int(max_modes))
+    # Sign convention: each mode points so that its largest component is positive.
+    modes = vt[:k].copy()
+    for i in range(k):
+        if modes[i, np.argmax(np.abs(modes[i]))] < 0:
+            modes[i] = -modes[i]
+    meta = {
+        "version": __version__,
+        "units": "mm",
+        "alignment": alignment,
+        "variance_kept": float(variance_kept),
+        "n_training": n,
+        "synthetic": False,
+        "training_set": "user-supplied corresponded shapes",
+    }
+    meta.update(dict(metadata or {}))
+    return ShapeModel(
+        mean=mean,
+        modes=modes.reshape(k, p, 3),
+        std=np.sqrt(var[:k]),
+        total_variance=total,
+        training=aligned,
+        layout=layout,
+        metadata=meta,
+    )
+
+
+def with_metadata(model: ShapeModel, **values: Any) -> ShapeModel:
+    """Return a copy of the model with metadata entries added or replaced."""
+    return replace(model, metadata={**model.metadata, **values})

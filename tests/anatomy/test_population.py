@@ -1,0 +1,96 @@
+"""Acceptance over 1000 generator samples with the default priors (issue: foundation)."""
+
+import numpy as np
+import pytest
+
+from cimodel.anatomy import Resolution, measure_cochlea, sample_cochlea
+from cimodel.anatomy.measures import compare_st_profile, escude_cdl_lw
+from helpers import trimesh_checks, turn_chunk_contacts
+
+N = 1000
+
+
+@pytest.fixture(scope="module")
+def population():
+    cochleae, measures, same_faces, volumes = [], [], [], []
+    first = None
+    for seed in range(N):
+        c = sample_cochlea(seed)
+        first = first or c
+        measures.append(measure_cochlea(c))
+        same_faces.append(np.array_equal(c.lumen.faces, first.lumen.faces)
+                          and np.array_equal(c.scala_tympani.faces, first.scala_tympani.faces))
+        volumes.append((c.lumen.volume, c.scala_tympani.volume))
+        if seed < 200:
+            cochleae.append(c)
+    return cochleae, measures, np.array(same_faces), np.array(volumes)
+
+
+def test_population_means_match_anatomy(population):
+    _, ms, _, _ = population
+    cdl_oc = np.mean([m.cdl_oc_mm for m in ms])
+    cdl_lw = np.mean([m.cdl_lw_mm for m in ms])
+    turns = np.mean([m.turns for m in ms])
+    a = np.mean([m.a_value_mm for m in ms])
+    assert 31.0 <= cdl_oc <= 34.0
+    assert 37.0 <= cdl_lw <= 42.0
+    assert 2.4 <= turns <= 2.8
+    assert 8.7 <= a <= 9.5
+
+
+def test_each_sample_within_10pct_of_escude(population):
+    _, ms, _, _ = population
+    ratio = np.array([m.cdl_lw_mm / escude_cdl_lw(m.a_value_mm, 360.0 * m.turns) for m in ms])
+    assert np.all(np.abs(ratio - 1.0) <= 0.10), (ratio.min(), ratio.max())
+
+
+def test_every_sample_watertight_and_manifold(population):
+    # Closure and manifoldness are properties of the connectivity, which every sample
+    # shares (checked here); trimesh, not the generator's code, checks it. Orientation
+    # depends on the geometry: every sample's enclosed volume is positive.
+    cochleae, _, same_faces, volumes = population
+    assert same_faces.all()
+    for s in (cochleae[0].lumen, cochleae[0].scala_tympani):
+        _, counts = s.edges_unique()
+        assert np.all(counts == 2)  # every edge shared by exactly two faces
+        assert trimesh_checks(s) == {"watertight": True, "winding": True, "volume": True}
+    assert np.all(volumes > 0)
+    for c in cochleae[:20]:  # and the full trimesh check on some samples
+        assert trimesh_checks(c.lumen)["volume"] and trimesh_checks(c.scala_tympani)["volume"]
+
+
+@pytest.mark.slow
+def test_every_sample_free_of_self_intersections():
+    r = Resolution()
+    for seed in range(N):
+        c = sample_cochlea(seed)
+        assert turn_chunk_contacts(c.lumen, r.lumen_sections, r.lumen_profile) == 0, seed
+        assert turn_chunk_contacts(c.scala_tympani, r.st_sections, r.st_floor + r.st_roof) == 0, seed
+
+
+def test_first_samples_free_of_self_intersections(population):
+    cochleae, _, _, _ = population
+    r = Resolution()
+    for seed, c in enumerate(cochleae[:40]):
+        assert turn_chunk_contacts(c.lumen, r.lumen_sections, r.lumen_profile) == 0, seed
+
+
+def test_st_profile_within_20pct_of_mhh(population):
+    cochleae, _, _, _ = population
+    cmp = compare_st_profile(cochleae)
+    rel = cmp.at_reference_mm / cmp.reference_mm - 1.0
+    assert np.all(np.abs(rel) <= 0.20), rel
+
+
+def test_st_profile_against_independent_heights(population):
+    # PMC6449142: scala tympani height 1.00 ± 0.10 mm at the base (not used to calibrate the
+    # profile). The generator's basal height: within 2 SD.
+    from cimodel.anatomy import generator as gen
+    from cimodel.anatomy.parameters import sample_parameters
+
+    heights = []
+    for seed in range(200):
+        p = sample_parameters(seed)
+        sec = gen._sections(p, np.array([0.0]), 0.0)
+        heights.append(sec.h_st[0])
+    assert abs(np.mean(heights) - 1.00) <= 0.2

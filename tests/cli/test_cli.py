@@ -1,0 +1,162 @@
+"""The command line, called through ``main([...])``: every command, bad arguments included."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cimodel.cli import main
+from cimodel.io import read_surface
+
+
+def _text(capsys) -> str:
+    r = capsys.readouterr()
+    return (r.out + r.err).replace("\n", " ")
+
+
+def test_help_lists_every_command(capsys):
+    assert main(["--help"]) == 0
+    out = _text(capsys)
+    for cmd in ("ssm", "anatomy"):
+        assert cmd in out
+    assert main(["ssm", "--help"]) == 0
+    out = _text(capsys)
+    for cmd in ("build", "info", "sample", "modes"):
+        assert cmd in out
+    for sub in (["ssm", "build"], ["ssm", "info"], ["ssm", "sample"], ["ssm", "modes"],
+                ["anatomy", "sample"], ["anatomy", "priors"], ["anatomy", "profile"]):
+        assert main(sub + ["--help"]) == 0
+
+
+def test_version(capsys):
+    assert main(["--version"]) == 0
+    assert "cimodel" in _text(capsys)
+
+
+@pytest.mark.parametrize("ext", [".stl", ".ply", ".vtk"])
+def test_ssm_sample_weights(tmp_path, ext):
+    out = tmp_path / f"p{ext}"
+    assert main(["ssm", "sample", "--weights", "1,-0.5", "--out", str(out)]) == 0
+    rec = json.loads(out.with_suffix(".json").read_text())
+    for key in ("cdl_oc_mm", "cdl_lw_mm", "a_value_mm", "b_value_mm", "height_mm", "turns", "volume_mm3"):
+        assert isinstance(rec[key], float)
+    assert rec["mode_weights"][:2] == [1.0, -0.5] and rec["version"]
+    assert rec["model"]["synthetic"] is True
+    assert set(rec["landmarks"]) >= {"lateral_wall", "organ_of_corti", "st_centreline", "modiolar_axis"}
+    s = read_surface(out)
+    assert s.volume == pytest.approx(rec["volume_mm3"], rel=1e-4)
+
+
+def test_ssm_sample_seed_reproducible(tmp_path):
+    a, b = tmp_path / "a.stl", tmp_path / "b.stl"
+    assert main(["ssm", "sample", "--seed", "3", "--out", str(a)]) == 0
+    assert main(["ssm", "sample", "--seed", "3", "--out", str(b)]) == 0
+    ja, jb = (json.loads(p.with_suffix(".json").read_text()) for p in (a, b))
+    assert ja["mode_weights"] == jb["mode_weights"] and ja["seed"] == 3
+    assert all(abs(w) <= 3 for w in ja["mode_weights"])
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--weights", "0,4"], "mode 2 has weight 4 SD, beyond the bound"),
+        (["--weights", "a,b"], "--weights: expected comma-separated numbers"),
+        ([], "expected exactly one of them, got neither"),
+        (["--seed", "1", "--weights", "0"], "expected exactly one of them, got both"),
+    ],
+)
+def test_ssm_sample_bad_arguments(tmp_path, capsys, args, message):
+    out = tmp_path / "p.stl"
+    assert main(["ssm", "sample", *args, "--out", str(out)]) == 1
+    assert message in _text(capsys)
+    assert not out.exists() and not out.with_suffix(".json").exists()
+    assert list(tmp_path.iterdir()) == []  # no half-written output
+
+
+def test_ssm_sample_bad_extension(tmp_path, capsys):
+    assert main(["ssm", "sample", "--weights", "0", "--out", str(tmp_path / "p.obj")]) == 1
+    assert "--out: expected a file ending in one of" in _text(capsys)
+
+
+def test_ssm_sample_clip(tmp_path):
+    out = tmp_path / "p.stl"
+    with pytest.warns(UserWarning, match="clipped"):
+        assert main(["ssm", "sample", "--weights", "5", "--clip", "--out", str(out)]) == 0
+    assert json.loads(out.with_suffix(".json").read_text())["mode_weights"][0] == 3.0
+
+
+def test_usage_error_exit_code(capsys):
+    assert main(["ssm", "sample", "--nonsense"]) == 2
+    assert main(["no-such-command"]) == 2
+
+
+def test_ssm_build_info_and_sample_with_model(tmp_path, capsys):
+    model = tmp_path / "m.npz"
+    assert main(["ssm", "build", "--samples", "5", "--seed", "1", "--out", str(model)]) == 0
+    assert model.is_file()
+    assert main(["ssm", "info", str(model), "--json", str(tmp_path / "info.json")]) == 0
+    info = json.loads((tmp_path / "info.json").read_text())
+    assert info["modes"] >= 1 and info["metadata"]["n_samples"] == 5
+    assert main(["ssm", "sample", "--model", str(model), "--weights", "1", "--out", str(tmp_path / "x.ply")]) == 0
+
+
+def test_ssm_info_default_with_metrics(capsys, tmp_path):
+    assert main(["ssm", "info", "--metrics", "--json", str(tmp_path / "i.json")]) == 0
+    data = json.loads((tmp_path / "i.json").read_text())
+    assert len(data["metrics"]["generalisation_mm"]) == data["modes"]
+    assert "synthetic: True" in _text(capsys)
+
+
+def test_ssm_build_bad_arguments(tmp_path, capsys):
+    assert main(["ssm", "build", "--out", str(tmp_path / "m.txt")]) == 1
+    assert "--out: expected a file name ending in .npz" in _text(capsys)
+    assert main(["ssm", "build", "--samples", "2", "--out", str(tmp_path / "m.npz")]) == 1
+    assert "--samples: expected at least 3, got 2" in _text(capsys)
+    assert main(["ssm", "build", "--alignment", "affine", "--out", str(tmp_path / "m.npz")]) == 1
+    assert "--alignment: expected 'rigid' or 'similarity'" in _text(capsys)
+    assert main(["ssm", "build", "--shapes", str(tmp_path / "none"), "--out", str(tmp_path / "m.npz")]) == 1
+    assert "expected a folder of surfaces" in _text(capsys)
+    assert main(["ssm", "info", str(tmp_path / "missing.npz")]) == 1
+
+
+def test_ssm_build_from_shapes(tmp_path):
+    shapes = tmp_path / "shapes"
+    for i in range(4):
+        assert main(["ssm", "sample", "--seed", str(i), "--out", str(shapes / f"s{i}.stl")]) == 0
+    for j in shapes.glob("*.json"):
+        j.unlink()
+    out = tmp_path / "user.npz"
+    assert main(["ssm", "build", "--shapes", str(shapes), "--out", str(out)]) == 0
+    assert main(["ssm", "sample", "--model", str(out), "--weights", "0.5", "--out", str(tmp_path / "u.stl")]) == 0
+    assert main(["ssm", "sample", "--model", str(out), "--weights", "0.5", "--render", "--out", str(tmp_path / "v.stl")]) == 1
+
+
+def test_ssm_modes_picture(tmp_path, capsys):
+    out = tmp_path / "modes.png"
+    assert main(["ssm", "modes", "--modes", "2", "--out", str(out)]) == 0
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+    assert main(["ssm", "modes", "--modes", "0", "--out", str(out)]) == 1
+    assert main(["ssm", "modes", "--out", str(tmp_path / "m.jpg")]) == 1
+
+
+def test_anatomy_commands(tmp_path, capsys):
+    out = tmp_path / "c.stl"
+    assert main(["anatomy", "sample", "--seed", "4", "--render", "--out", str(out)]) == 0
+    rec = json.loads(out.with_suffix(".json").read_text())
+    assert rec["synthetic"] is True and rec["parameters"]["turns"] > 2
+    assert (tmp_path / "c_st.stl").is_file() and out.with_suffix(".png").is_file()
+    assert main(["anatomy", "priors"]) == 0
+    assert "a_value_mm" in _text(capsys)
+    assert main(["anatomy", "profile", "--n", "5", "--out", str(tmp_path / "p.png")]) == 0
+    assert main(["anatomy", "profile", "--n", "0", "--out", str(tmp_path / "p.png")]) == 1
+    assert main(["anatomy", "sample", "--out", str(tmp_path / "c.txt")]) == 1
+
+
+def test_python_m_entry_point():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "cimodel", "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and "cimodel" in r.stdout
+    _ = np

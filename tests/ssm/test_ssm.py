@@ -1,0 +1,162 @@
+"""The statistical shape model: Procrustes, PCA, instances, bounds, projection, I/O, metrics."""
+
+import re
+import warnings
+
+import numpy as np
+import pytest
+
+from cimodel.anatomy import measure_cochlea
+from cimodel.errors import ShapeModelError
+from cimodel.ssm import (
+    WeightsClippedWarning,
+    build_synthetic_model,
+    default_model,
+    default_model_path,
+    fit_transform,
+    generalised_procrustes,
+    load_shape_model,
+    model_metrics,
+)
+from cimodel.ssm.procrustes import apply_transform
+
+
+def _rotation(rng):
+    q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+@pytest.fixture(scope="module")
+def full_model():
+    return build_synthetic_model(8, seed=5, variance_kept=1.0)
+
+
+def test_fit_transform_recovers_rigid_and_similarity():
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((50, 3))
+    r, t = _rotation(rng), rng.standard_normal(3)
+    y = x @ r.T + t
+    m = fit_transform(x, y, "rigid")
+    np.testing.assert_allclose(apply_transform(m, x), y, atol=1e-12)
+    m = fit_transform(x, 2.5 * y, "similarity")
+    np.testing.assert_allclose(apply_transform(m, x), 2.5 * y, atol=1e-12)
+
+
+def test_gpa_removes_poses():
+    rng = np.random.default_rng(1)
+    base = rng.standard_normal((40, 3))
+    shapes = np.stack([base @ _rotation(rng).T + rng.standard_normal(3) for _ in range(6)])
+    aligned, mean, mats = generalised_procrustes(shapes, "rigid")
+    np.testing.assert_allclose(aligned, np.broadcast_to(mean, aligned.shape), atol=1e-9)
+    np.testing.assert_allclose(mean, base @ fit_transform(base, shapes[0])[:3, :3].T
+                               + fit_transform(base, shapes[0])[:3, 3], atol=1e-9)
+
+
+def test_training_shape_reconstructed_to_1e6_mm(full_model):
+    for i in range(len(full_model.training)):
+        w, _, resid = full_model.project(full_model.training[i], align=False)
+        x = full_model.instance_points(w, bound=np.inf)
+        assert np.abs(x - full_model.training[i]).max() < 1e-6
+        assert resid < 1e-6
+
+
+def test_save_load_round_trip(full_model, tmp_path):
+    path = full_model.save(tmp_path / "m.npz")
+    m2 = load_shape_model(path)
+    np.testing.assert_array_equal(m2.mean, full_model.mean)
+    np.testing.assert_array_equal(m2.std, full_model.std)
+    np.testing.assert_allclose(m2.training, full_model.training, atol=1e-9)
+    assert m2.metadata["synthetic"] is True and m2.metadata["units"] == "mm"
+    assert m2.metadata["alignment"] == "rigid" and "version" in m2.metadata
+    np.testing.assert_array_equal(m2.instance([1, -1]).lumen.points, full_model.instance([1, -1]).lumen.points)
+
+
+def test_weights_beyond_bound_refused_with_mode_and_bound(full_model):
+    with pytest.raises(ShapeModelError, match=re.escape("mode 2 has weight 3.5 SD, beyond the bound of ±3 SD")):
+        full_model.instance([0.0, 3.5])
+    with pytest.raises(ShapeModelError, match="expected at most 7 values"):
+        full_model.instance(np.zeros(8))
+
+
+def test_weights_clipped_with_warning(full_model):
+    with pytest.warns(WeightsClippedWarning, match="mode 1 has weight -4 SD"):
+        c = full_model.instance([-4.0], clip=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ref = full_model.instance([-3.0])
+    np.testing.assert_allclose(c.lumen.points, ref.lumen.points)
+
+
+def test_instance_carries_landmarks_and_moves_them(full_model):
+    a, b = full_model.instance([2.0]), full_model.instance([-2.0])
+    assert set(a.landmarks) == {"modiolar_axis", "lateral_wall", "organ_of_corti", "st_centreline", "round_window"}
+    assert not np.allclose(a.landmarks["lateral_wall"], b.landmarks["lateral_wall"])
+    assert a.metadata["source"] == "ssm" and a.metadata["synthetic"] is True
+    m = measure_cochlea(a)
+    assert 20 < m.cdl_oc_mm < 45
+
+
+def test_projection_of_rotated_instance(full_model):
+    rng = np.random.default_rng(3)
+    w = np.array([1.2, -0.7, 0.4])
+    x = full_model.instance_points(w)
+    r, t = _rotation(rng), np.array([3.0, -2.0, 1.0])
+    w2, pose, resid = full_model.project(x @ r.T + t)
+    np.testing.assert_allclose(w2[:3], w, atol=1e-6)
+    np.testing.assert_allclose(w2[3:], 0.0, atol=1e-6)
+    assert resid < 1e-6
+
+
+def test_mean_of_modes_is_zero_sum_and_orthonormal(full_model):
+    k = full_model.n_modes
+    flat = full_model.modes.reshape(k, -1)
+    np.testing.assert_allclose(flat @ flat.T, np.eye(k), atol=1e-9)
+    assert np.all(np.diff(full_model.std) <= 0)
+
+
+def test_variance_kept_chooses_modes():
+    m = build_synthetic_model(8, seed=5, variance_kept=0.9)
+    assert m.explained_variance_ratio.sum() >= 0.9
+    assert m.explained_variance_ratio[:-1].sum() < 0.9
+
+
+def test_similarity_alignment_removes_size():
+    def size_spread(model):
+        sizes = np.array([np.sqrt(((t - t.mean(0)) ** 2).sum(1).mean()) for t in model.training])
+        return sizes.std() / sizes.mean()
+
+    sim = build_synthetic_model(6, seed=2, alignment="similarity", variance_kept=1.0)
+    rigid = build_synthetic_model(6, seed=2, alignment="rigid", variance_kept=1.0)
+    assert size_spread(rigid) > 0.02  # the sizes of the training cochleae differ
+    assert size_spread(sim) < 0.25 * size_spread(rigid)  # least-squares scaling evens them out
+
+
+def test_metrics(full_model):
+    mm = model_metrics(full_model, n_samples=30, seed=1)
+    assert np.all(np.diff(mm.compactness) >= 0) and mm.compactness[-1] == pytest.approx(1.0)
+    assert np.all(np.diff(mm.generalisation_mm) <= 1e-9)  # more modes generalise better
+    assert np.all(mm.generalisation_mm > 0) and np.all(mm.specificity_mm > 0)
+
+
+def test_default_model_shipped_and_synthetic():
+    m = default_model()
+    assert default_model_path().is_file()
+    assert m.metadata["synthetic"] is True and m.metadata["n_training"] == 17
+    assert m.metadata["seed"] == 2018
+    assert "no scans" in m.metadata["training_set"]
+
+
+def test_default_model_matches_rebuild():
+    rebuilt = build_synthetic_model()
+    shipped = default_model()
+    np.testing.assert_allclose(shipped.mean, rebuilt.mean, atol=1e-9)
+    np.testing.assert_allclose(shipped.std, rebuilt.std, rtol=1e-9)
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(ShapeModelError, match="no shape-model file"):
+        load_shape_model(tmp_path / "missing.npz")
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, x=np.zeros(3))
+    with pytest.raises(ShapeModelError, match="not a cimodel shape-model file"):
+        load_shape_model(bad)
