@@ -70,6 +70,35 @@ def _metrics():
     return lambda: model_metrics(m)
 
 
+@bench("mesh the FLEX28 array with gmsh (no cache; about 10k outer triangles)", "", 3, None)
+def _electrode_mesh():
+    from cimodel.electrode import mesh_electrode
+
+    return lambda: mesh_electrode("FLEX28", cache=False)
+
+
+@bench("place the cached FLEX28 mesh in a new patient (trajectory carried + placement + measures)", "≤ 0.5 s", 5, 0.5)
+def _place():
+    from cimodel.electrode import mesh_electrode
+    from cimodel.insertion.pipeline import insert_array
+    from cimodel.ssm import default_model
+
+    m = default_model()
+    mesh = mesh_electrode("FLEX28")
+    insert_array(m.instance(), "FLEX28", mesh=mesh)  # warm the reference lookup
+    rng = np.random.default_rng(1)
+    return lambda: insert_array(m.instance(m.sample_weights(rng)), "FLEX28", mesh=mesh)
+
+
+@bench("one-off reference insertion simulation (FLEX28, 28 mm, E 470 MPa, mu 0.24)", "≤ 5 min", 1, 300.0)
+def _reference():
+    from cimodel.insertion.reference import simulate_reference
+    from cimodel.ssm import default_model
+
+    m = default_model()
+    return lambda: simulate_reference(m, "FLEX28")
+
+
 def _machine() -> str:
     cpu = platform.processor() or "unknown"
     try:

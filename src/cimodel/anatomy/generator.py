@@ -302,27 +302,70 @@ def _tube_faces(n_sec: int, m: int) -> np.ndarray:
     return np.concatenate([np.stack([a, d, c], 1), np.stack([a, c, b], 1)])
 
 
-def _cap(ring: np.ndarray, first_index: int, n_rings: int, outer_idx: np.ndarray, flip: bool):
-    """Concentric-ring cap of a planar star-shaped ring ``(m, 3)``.
+def _ring_at(ring: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Points of a closed polygon ``(m, 3)`` at parameters ``t`` in [0, 1) (vertex j at j/m)."""
+    m = len(ring)
+    x = t * m
+    j = np.floor(x).astype(int) % m
+    f = (x - np.floor(x))[:, None]
+    return (1 - f) * ring[j] + f * ring[(j + 1) % m]
 
-    Returns the new vertices and the faces (indices into the full vertex array).
+
+def _cap(ring: np.ndarray, first_index: int, n_rings: int, outer_idx: np.ndarray, flip: bool):
+    """Cap of a planar star-shaped ring ``(m, 3)`` by concentric rings of fewer points.
+
+    Ring k (k = 1 … K−1) is the outer ring scaled by (1 − k/K) towards its centroid, with
+    about m·(1 − k/K) points, so the triangles stay near equilateral (no fan of slivers at
+    the centre). K depends on m and ``n_rings`` only, so every instance has the same
+    connectivity. Returns the new vertices and the faces (indices into the full array).
     """
     m = len(ring)
     c = ring.mean(axis=0)
-    pts = [c + (1.0 - k / n_rings) * (ring - c) for k in range(1, n_rings)]
-    new = np.concatenate(pts + [c[None, :]]) if pts else c[None, :]
-    rings = [outer_idx] + [first_index + k * m + np.arange(m) for k in range(n_rings - 1)]
-    centre = first_index + (n_rings - 1) * m
+    k_rings = max(int(n_rings), int(round(m / (2.0 * np.pi))))
+    counts = [m] + [max(3, int(round(m * (1.0 - k / k_rings)))) for k in range(1, k_rings)]
+    new, rings_idx, params = [], [outer_idx], [np.arange(m) / m]
+    start = first_index
+    for k in range(1, k_rings):
+        t = (np.arange(counts[k]) + 0.5 * (k % 2)) / counts[k]
+        new.append(c + (1.0 - k / k_rings) * (_ring_at(ring, t) - c))
+        rings_idx.append(start + np.arange(counts[k]))
+        params.append(t)
+        start += counts[k]
+    new.append(c[None, :])
+    centre = start
     faces = []
-    j = np.arange(m)
-    jn = (j + 1) % m
-    for r0, r1 in zip(rings[:-1], rings[1:]):
-        faces.append(np.stack([r0[j], r0[jn], r1[jn]], 1))
-        faces.append(np.stack([r0[j], r1[jn], r1[j]], 1))
-    last = rings[-1]
-    faces.append(np.stack([last[j], last[jn], np.full(m, centre)], 1))
-    f = np.concatenate(faces)
-    return new, (f[:, ::-1] if flip else f)
+    for a, b, ta, tb in zip(rings_idx[:-1], rings_idx[1:], params[:-1], params[1:]):
+        faces.extend(_zipper(a, b, ta, tb))
+    last = rings_idx[-1]
+    n = len(last)
+    faces.extend([last[j], last[(j + 1) % n], centre] for j in range(n))
+    f = np.asarray(faces, dtype=np.int64)
+    return np.concatenate(new), (f[:, ::-1] if flip else f)
+
+
+def _zipper(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray) -> list[list[int]]:
+    """Triangles between two closed rings (outer ``a``, inner ``b``) by their parameters."""
+    na, nb = len(a), len(b)
+    # start the inner ring at its point nearest (in parameter) to the outer ring's first
+    j0 = int(np.argmin(np.minimum(np.abs(tb - ta[0]), 1 - np.abs(tb - ta[0]))))
+    tb_rel = (tb - tb[j0]) % 1.0
+    order = (np.arange(nb) + j0) % nb
+    tb_sorted = tb_rel[order]
+    ta_rel = (ta - ta[0]) % 1.0
+    faces = []
+    i = j = 0
+    while i < na or j < nb:
+        ai, ai1 = a[i % na], a[(i + 1) % na]
+        bj, bj1 = b[order[j % nb]], b[order[(j + 1) % nb]]
+        next_a = ta_rel[i + 1] if i + 1 < na else 1.0
+        next_b = tb_sorted[j + 1] if j + 1 < nb else 1.0 + tb_sorted[0]
+        if j >= nb or (i < na and next_a <= next_b):
+            faces.append([ai, ai1, bj])
+            i += 1
+        else:
+            faces.append([ai, bj1, bj])
+            j += 1
+    return faces
 
 
 def _closed_tube(rings: np.ndarray, n_cap_rings: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

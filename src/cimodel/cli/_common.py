@@ -64,3 +64,24 @@ def staged_files(*targets: Path) -> Iterator[list[Path]]:
                 os.replace(s, t)
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
+
+
+@contextmanager
+def staged_dir(target: Path) -> Iterator[Path]:
+    """Yield a temporary folder beside ``target``; on success its files replace those in
+    ``target`` (created if needed); on failure nothing in ``target`` changes."""
+    target = Path(target)
+    if target.exists() and not target.is_dir():
+        raise ConfigError(f"--out: expected a folder, got the file {str(target)!r}")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}-tmp-", dir=target.parent))
+    try:
+        yield tmpdir
+        target.mkdir(exist_ok=True)
+        for item in tmpdir.iterdir():
+            dest = target / item.name
+            if dest.is_dir() and not item.is_dir():
+                shutil.rmtree(dest)
+            os.replace(item, dest)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)

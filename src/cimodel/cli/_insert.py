@@ -1,0 +1,88 @@
+"""``cimodel insert``: place an electrode array in a virtual patient."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+
+from .._version import __version__
+from ..errors import ConfigError
+from ._common import console, staged_dir, write_json
+from ._patient import load_model, patient_weights
+
+
+def insert(
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder (created; files are replaced)."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="A random patient: mode weights drawn with this seed (within ±3 SD)."),
+    weights: Optional[str] = typer.Option(None, "--weights", help="The patient's mode weights in SD units, comma-separated (default: the mean)."),
+    electrode: str = typer.Option("FLEX28", "--electrode", "-e", help="A built-in design (see `cimodel electrode list`) or a design TOML file."),
+    depth: Optional[float] = typer.Option(None, "--depth", help="Insertion depth inside the round window (mm); default: full insertion."),
+    contacts_out: Optional[int] = typer.Option(None, "--contacts-out", help="Partial insertion leaving 1, 2 or 3 basal contacts outside."),
+    insertion: str = typer.Option("reference", "--insertion", help="reference: the shape model's one-off insertion carried to the patient; simulate: run the insertion on this patient."),
+    model_file: Optional[Path] = typer.Option(None, "--model", help="A shape model file (.npz); default: the shipped model."),
+    youngs_modulus: Optional[float] = typer.Option(None, "--youngs-modulus", help="Young's modulus of the array (MPa) for the simulation (default 470, as the paper)."),
+    friction: Optional[float] = typer.Option(None, "--friction", help="Friction coefficient (default 0.24, Dohr 2021)."),
+    pictures: bool = typer.Option(True, "--pictures/--no-pictures", help="Write frames.png, area_change.png and force.png."),
+) -> None:
+    """Insert an electrode array into a patient: electrode.stl, trajectory.csv, insertion.json."""
+    from ..insertion.pipeline import insert_array
+    from ..io import write_surface
+
+    if contacts_out is not None and contacts_out not in (1, 2, 3):
+        raise ConfigError(f"--contacts-out: expected 1, 2 or 3, got {contacts_out}")
+    if depth is not None and contacts_out is not None:
+        raise ConfigError("--depth / --contacts-out: expected at most one of them, got both")
+    if insertion not in ("reference", "simulate"):
+        raise ConfigError(f"--insertion: expected 'reference' or 'simulate', got {insertion!r}")
+    overrides = {}
+    if youngs_modulus is not None:
+        overrides["youngs_modulus_mpa"] = youngs_modulus
+    if friction is not None:
+        overrides["friction"] = friction
+    model, model_path = load_model(model_file)
+    w = patient_weights(model, seed, weights)
+    cochlea = model.instance(w)
+    implanted = insert_array(cochlea, electrode, depth_mm=depth, contacts_out=contacts_out,
+                             insertion=insertion, model=model, model_path=model_path,
+                             config_overrides=overrides)
+    record = {
+        "version": __version__,
+        "seed": seed,
+        "mode_weights": np.asarray(w).tolist(),
+        "electrode": implanted.design.name,
+        "insertion": insertion,
+        "model": {"name": model.metadata.get("name"), "synthetic": model.metadata.get("synthetic")},
+        "config": {"depth_mm": depth, "contacts_out": contacts_out, **overrides},
+        **implanted.insertion_record(),
+        "force_at_full_depth_N": float(implanted.force_N[-1]) if len(implanted.force_N) else None,
+        "timings_s": dict(implanted.metadata["timings"]),
+    }
+    with staged_dir(out) as tmp:
+        write_surface(tmp / "electrode.stl", implanted.surface())
+        _write_trajectory(tmp / "trajectory.csv", implanted)
+        write_json(tmp / "insertion.json", record)
+        if pictures:
+            from ..render.insertion import plot_area_change, plot_insertion_force, render_insertion
+
+            render_insertion(cochlea, implanted, tmp / "frames.png")
+            plot_area_change(implanted, tmp / "area_change.png")
+            plot_insertion_force(implanted, tmp / "force.png")
+    m = implanted.measures
+    console.print(
+        f"{implanted.design.name}: depth {m['depth_mm']:.2f} mm, {m['angular_depth_deg']:.0f}°, contacts "
+        f"{m['contacts_inside']} in / {m['contacts_outside']} out, length {m['length_change_pct']:+.3f} %, "
+        f"area {m['area_change_pct_mean']:+.2f} ± {m['area_change_pct_std']:.2f} %, "
+        f"penetration {m['max_penetration_mm']:.3f} mm -> {out}"
+    )
+
+
+def _write_trajectory(path: Path, implanted) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["s_mm_from_tip", "x_mm", "y_mm", "z_mm", "inside"])
+        for s, p in zip(implanted.trajectory_s, implanted.trajectory):
+            w.writerow([f"{s:.6f}", f"{p[0]:.6f}", f"{p[1]:.6f}", f"{p[2]:.6f}", int(s <= implanted.entry_s)])

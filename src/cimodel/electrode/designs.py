@@ -1,0 +1,669 @@
+"""Parametric designs of straight lateral-wall electrode arrays.
+
+Geometry and conventions
+------------------------
+* The straight array lies along ``+z``; the **tip is at z = 0** and the proximal (basal) end
+  at ``z = length_mm``. ``s`` is the arc length along the array from the tip, so on the
+  straight array ``s == z``.
+* Cross-section: an ellipse with semi-axes ``a(s)`` along x and ``b(s)`` along y. At the tip
+  it is ``tip_width_mm × tip_height_mm`` (width along x, the contact side; height along y);
+  at the base it is a circle of ``base_diameter_mm``.
+* **Taper**: the semi-axes grow *linearly* in ``s`` from the tip section (at
+  ``s = tip_cap_length_mm``) to the base section at ``s = taper_end_mm`` and are constant
+  from there to the proximal end. By default ``taper_end_mm`` is the basal end of the active
+  range (the centre of the most basal channel), i.e. the array tapers over its active range.
+* **Rounded tip**: the first ``tip_cap_length_mm`` are a half-ellipsoid with semi-axes
+  ``(tip_width/2, tip_height/2, tip_cap_length)``; its apex is the point (0, 0, 0).
+* **Channels and contacts**: channel ``j`` (1-based, channel 1 the most apical) is centred at
+  ``s = first_channel_mm + (j - 1) · pitch_mm``; the active range is the distance between the
+  centres of the first and the last channel, ``(n_channels - 1) · pitch_mm`` (11 × pitch for
+  the 12-channel FLEX arrays). A channel carries one contact at its centre or a *pair* of
+  contacts ``pair_spacing_mm`` apart (centre to centre) placed symmetrically about it, so
+  both contacts of a pair lie within one pitch. Contacts are numbered from the tip (contact 1
+  the most apical). The contacts of every channel must lie within ``± pitch/2`` of the
+  channel centre: the contacts fit inside the active range extended by half a pitch at each
+  end, and contacts of neighbouring channels never overlap.
+* **Contacts** are half-band patches on the **+x side** of the carrier ("contact side"): each
+  covers the polar angles ``|φ| ≤ contact_angle_deg / 2`` around +x (the cuts are planes
+  through the array axis), is ``contact_width_mm`` long along the axis and
+  ``contact_thickness_mm`` deep. Its outer face is a piece of the carrier surface (flush, the
+  exposed part); its inner face is the ellipse with both semi-axes reduced by the thickness.
+  The placement stage rotates the array so that +x faces the modiolus.
+
+Defaults not taken from the reference table (contact size, thickness, pair spacing, position
+of channel 1, tip cap) are *assumed* values; every design records a source string per field
+in :attr:`ElectrodeDesign.sources`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field, fields, replace
+from importlib import resources
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping
+
+import numpy as np
+
+from .._validation import check_positive, check_range
+from ..errors import ConfigError
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib  # type: ignore[no-redef]
+
+__all__ = [
+    "ElectrodeDesign",
+    "DEFAULT_DESIGN",
+    "MIN_CONTACT_GAP_MM",
+    "list_designs",
+    "load_design",
+    "design_from_mapping",
+]
+
+logger = logging.getLogger(__name__)
+
+#: The design used when none is named.
+DEFAULT_DESIGN = "FLEX28"
+
+#: The smallest silicone gap (mm) allowed between two contacts, and between a contact and the
+#: tip cap or the proximal end. Thinner strips of silicone would only produce slivers.
+MIN_CONTACT_GAP_MM = 0.05
+
+
+def _read_table() -> dict[str, Any]:
+    text = resources.files(__package__).joinpath("designs.toml").read_text(encoding="utf-8")
+    return tomllib.loads(text)
+
+
+_TABLE = _read_table()
+_DEFAULTS: Mapping[str, Any] = MappingProxyType(dict(_TABLE["defaults"]))
+_DEFAULT_SOURCES: Mapping[str, str] = MappingProxyType(dict(_TABLE["defaults"]["sources"]))
+
+# Fields whose value is a geometric parameter (everything but name, description, sources).
+_GEOMETRY_FIELDS = (
+    "length_mm",
+    "tip_width_mm",
+    "tip_height_mm",
+    "base_diameter_mm",
+    "pitch_mm",
+    "channel_contacts",
+    "active_range_mm",
+    "first_channel_mm",
+    "contact_width_mm",
+    "contact_angle_deg",
+    "contact_thickness_mm",
+    "pair_spacing_mm",
+    "tip_cap_length_mm",
+    "taper_end_mm",
+)
+
+_GAUSS_Z = np.polynomial.legendre.leggauss(12)
+_GAUSS_T = np.polynomial.legendre.leggauss(64)
+
+
+@dataclass(frozen=True)
+class ElectrodeDesign:
+    """A straight, tapered lateral-wall electrode array with one-sided contacts.
+
+    See the module docstring for the geometric conventions. All lengths are mm, measured
+    along the array from the tip (``s``). The instance is validated on construction; use
+    :meth:`replace` to derive a modified design (validated again).
+
+    Attributes
+    ----------
+    name : str
+        Design name (for built-ins the key of the design table).
+    length_mm : float
+        Total carrier length, tip to proximal end (mm).
+    tip_width_mm, tip_height_mm : float
+        Tip cross-section: extent along x (contact side) and along y (mm).
+    base_diameter_mm : float
+        Diameter of the circular base cross-section (mm); ``>=`` both tip dimensions.
+    pitch_mm : float
+        Distance between the centres of neighbouring channels (mm).
+    channel_contacts : tuple of int
+        Number of contacts of each channel, apical first: 1 (single) or 2 (pair). Its length
+        is the channel count, its sum the contact count.
+    active_range_mm : float
+        Distance between the centres of the first and the last channel; must equal
+        ``(n_channels - 1) · pitch_mm``. ``None`` computes it.
+    first_channel_mm : float
+        Arc length from the tip to the centre of channel 1 (mm).
+    contact_width_mm : float
+        Axial extent of each contact (mm).
+    contact_angle_deg : float
+        Circumferential coverage of each contact, centred on +x (degrees, 10–180).
+    contact_thickness_mm : float
+        Depth of each contact into the carrier (mm).
+    pair_spacing_mm : float
+        Centre-to-centre distance of the two contacts of a paired channel (mm).
+    tip_cap_length_mm : float
+        Axial length of the half-ellipsoidal tip (mm). ``None``: half the smaller tip
+        dimension.
+    taper_end_mm : float
+        Arc length where the cross-section reaches the base diameter (mm). ``None``: the
+        basal end of the active range.
+    description : str
+        Free text.
+    sources : Mapping[str, str]
+        Where each geometric field comes from (a row of the reference table, "assumed",
+        "derived ..." or a user file). Filled for every field on construction; not part of
+        equality or the hash.
+    """
+
+    name: str
+    length_mm: float
+    tip_width_mm: float
+    tip_height_mm: float
+    base_diameter_mm: float
+    pitch_mm: float
+    channel_contacts: tuple[int, ...]
+    active_range_mm: float | None = None
+    first_channel_mm: float = float(_DEFAULTS["first_channel_mm"])
+    contact_width_mm: float = float(_DEFAULTS["contact_width_mm"])
+    contact_angle_deg: float = float(_DEFAULTS["contact_angle_deg"])
+    contact_thickness_mm: float = float(_DEFAULTS["contact_thickness_mm"])
+    pair_spacing_mm: float = float(_DEFAULTS["pair_spacing_mm"])
+    tip_cap_length_mm: float | None = None
+    taper_end_mm: float | None = None
+    description: str = ""
+    sources: Mapping[str, str] = field(default_factory=dict, compare=False)
+
+    # ------------------------------------------------------------------ construction
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ConfigError(f"name: expected a non-empty string, got {self.name!r}")
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        label = lambda f: f"design {self.name!r}: {f}"  # noqa: E731
+        given_sources = {str(k): str(v) for k, v in dict(self.sources or {}).items()}
+        unknown = sorted(set(given_sources) - set(_GEOMETRY_FIELDS))
+        if unknown:
+            raise ConfigError(
+                f"{label('sources')}: expected keys among {list(_GEOMETRY_FIELDS)}, got {unknown}"
+            )
+
+        for f in ("length_mm", "tip_width_mm", "tip_height_mm", "base_diameter_mm", "pitch_mm",
+                  "first_channel_mm", "contact_width_mm", "contact_thickness_mm",
+                  "pair_spacing_mm"):
+            set_(f, check_positive(getattr(self, f), label(f), unit="mm"))
+        set_("contact_angle_deg",
+             check_range(self.contact_angle_deg, label("contact_angle_deg"), 10.0, 180.0,
+                         unit="degrees"))
+
+        cc = self.channel_contacts
+        try:
+            cc_t = tuple(int(v) for v in cc)
+            bad = any(int(v) != v for v in cc)
+        except (TypeError, ValueError):
+            raise ConfigError(
+                f"{label('channel_contacts')}: expected a list of 1 (single) or 2 (pair) per "
+                f"channel, got {cc!r}"
+            ) from None
+        if bad or not cc_t or any(v not in (1, 2) for v in cc_t):
+            raise ConfigError(
+                f"{label('channel_contacts')}: expected a non-empty list of 1 (single) or 2 "
+                f"(pair) per channel, got {list(cc) if not isinstance(cc, str) else cc!r}"
+            )
+        set_("channel_contacts", cc_t)
+        n_ch = len(cc_t)
+
+        derived: dict[str, str] = {}
+        expected_range = (n_ch - 1) * self.pitch_mm
+        if self.active_range_mm is None:
+            set_("active_range_mm", expected_range)
+            derived["active_range_mm"] = "derived: (n_channels - 1) x pitch_mm"
+        else:
+            ar = float(self.active_range_mm)
+            if not math.isfinite(ar) or abs(ar - expected_range) > 1e-6 * max(1.0, expected_range):
+                raise ConfigError(
+                    f"{label('active_range_mm')}: expected (n_channels - 1) x pitch_mm = "
+                    f"{n_ch - 1} x {self.pitch_mm} = {expected_range:.6g} mm, got "
+                    f"{self.active_range_mm!r}"
+                )
+            set_("active_range_mm", ar)
+
+        if self.tip_cap_length_mm is None:
+            set_("tip_cap_length_mm", 0.5 * min(self.tip_width_mm, self.tip_height_mm))
+            derived["tip_cap_length_mm"] = _DEFAULT_SOURCES["tip_cap_length_mm"]
+        else:
+            set_("tip_cap_length_mm",
+                 check_positive(self.tip_cap_length_mm, label("tip_cap_length_mm"), unit="mm"))
+        if self.taper_end_mm is None:
+            set_("taper_end_mm", self.active_end_mm)
+            derived["taper_end_mm"] = _DEFAULT_SOURCES["taper_end_mm"]
+        set_("taper_end_mm", check_range(self.taper_end_mm, label("taper_end_mm"),
+                                         self.tip_cap_length_mm + MIN_CONTACT_GAP_MM,
+                                         self.length_mm, unit="mm"))
+
+        if self.base_diameter_mm < max(self.tip_width_mm, self.tip_height_mm):
+            raise ConfigError(
+                f"{label('base_diameter_mm')}: expected >= the tip width and height "
+                f"({self.tip_width_mm}, {self.tip_height_mm} mm; the tip may not be wider than "
+                f"the base), got {self.base_diameter_mm}"
+            )
+        w, p = self.contact_width_mm, self.pitch_mm
+        if 2 in cc_t:
+            if self.pair_spacing_mm - w < MIN_CONTACT_GAP_MM:
+                raise ConfigError(
+                    f"{label('pair_spacing_mm')}: expected >= contact_width_mm + "
+                    f"{MIN_CONTACT_GAP_MM} = {w + MIN_CONTACT_GAP_MM:.6g} mm (the two contacts "
+                    f"of a pair may not touch), got {self.pair_spacing_mm}"
+                )
+            if self.pair_spacing_mm + w > p + 1e-12:
+                raise ConfigError(
+                    f"{label('pair_spacing_mm')}: expected <= pitch_mm - contact_width_mm = "
+                    f"{p - w:.6g} mm (a pair must fit within one pitch), got {self.pair_spacing_mm}"
+                )
+        if w > p - MIN_CONTACT_GAP_MM:
+            raise ConfigError(
+                f"{label('contact_width_mm')}: expected <= pitch_mm - {MIN_CONTACT_GAP_MM} = "
+                f"{p - MIN_CONTACT_GAP_MM:.6g} mm (contacts must fit within one pitch), got {w}"
+            )
+        ext = self.contact_extent
+        gaps = ext[1:, 0] - ext[:-1, 1]
+        if gaps.size and gaps.min() < MIN_CONTACT_GAP_MM - 1e-12:
+            k = int(np.argmin(gaps))
+            raise ConfigError(
+                f"{label('contact_width_mm')}: expected a gap of >= {MIN_CONTACT_GAP_MM} mm "
+                f"between contacts, got {gaps[k]:.4g} mm between contacts {k + 1} and {k + 2}"
+            )
+        lo = self.tip_cap_length_mm + MIN_CONTACT_GAP_MM
+        if ext[0, 0] < lo - 1e-12:
+            raise ConfigError(
+                f"{label('first_channel_mm')}: expected the apical edge of contact 1 "
+                f"(first_channel_mm - its half extent) >= tip_cap_length_mm + "
+                f"{MIN_CONTACT_GAP_MM} = {lo:.6g} mm (contacts may not sit on the rounded tip), "
+                f"got {self.first_channel_mm} (edge at {ext[0, 0]:.6g} mm)"
+            )
+        hi = self.length_mm - MIN_CONTACT_GAP_MM
+        if ext[-1, 1] > hi + 1e-12:
+            raise ConfigError(
+                f"{label('length_mm')}: expected > the basal edge of the last contact + "
+                f"{MIN_CONTACT_GAP_MM} = {ext[-1, 1] + MIN_CONTACT_GAP_MM:.6g} mm, got "
+                f"{self.length_mm}"
+            )
+        ab = self.semi_axes(ext.ravel())
+        thin = 0.5 * float(ab.min())
+        if self.contact_thickness_mm > thin:
+            raise ConfigError(
+                f"{label('contact_thickness_mm')}: expected <= half the smallest semi-axis of "
+                f"the carrier under a contact ({thin:.4g} mm), got {self.contact_thickness_mm}"
+            )
+
+        srcs: dict[str, str] = {}
+        for f in _GEOMETRY_FIELDS:
+            if f in derived:
+                srcs[f] = derived[f]
+            elif f in given_sources:
+                srcs[f] = given_sources[f]
+            elif f in _DEFAULTS and getattr(self, f) == _DEFAULTS[f]:
+                srcs[f] = _DEFAULT_SOURCES.get(f, "cimodel default")
+            else:
+                srcs[f] = "given"
+        set_("sources", MappingProxyType(srcs))
+        set_("description", str(self.description))
+
+    def replace(self, **changes: Any) -> "ElectrodeDesign":
+        """Return a copy with some fields changed (validated again).
+
+        Derived fields (``active_range_mm``, ``tip_cap_length_mm``, ``taper_end_mm``) are
+        recomputed unless given explicitly; ``active_range_mm`` is recomputed whenever the
+        pitch or the channel layout changes. Changed fields get the source ``"given"``.
+        """
+        unknown = sorted(set(changes) - {f.name for f in fields(self)})
+        if unknown:
+            raise ConfigError(
+                f"replace: unknown field(s) {unknown}; valid fields are "
+                f"{[f.name for f in fields(self)]}"
+            )
+        if "sources" not in changes:
+            srcs = dict(self.sources)
+            srcs.update({k: "given" for k in changes if k in _GEOMETRY_FIELDS})
+            changes["sources"] = srcs
+        if ("pitch_mm" in changes or "channel_contacts" in changes) and (
+                "active_range_mm" not in changes):
+            changes["active_range_mm"] = None
+        for f in ("active_range_mm", "taper_end_mm", "tip_cap_length_mm"):
+            if f not in changes and self.sources.get(f, "").startswith("derived"):
+                changes[f] = None
+        return replace(self, **changes)
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def n_channels(self) -> int:
+        """Number of channels (12 for the FLEX arrays)."""
+        return len(self.channel_contacts)
+
+    @property
+    def n_contacts(self) -> int:
+        """Number of contacts (19 for the FLEX arrays)."""
+        return int(sum(self.channel_contacts))
+
+    @property
+    def active_start_mm(self) -> float:
+        """Arc length of the centre of channel 1 (mm)."""
+        return float(self.first_channel_mm)
+
+    @property
+    def active_end_mm(self) -> float:
+        """Arc length of the centre of the last channel (mm)."""
+        return float(self.first_channel_mm + (self.n_channels - 1) * self.pitch_mm)
+
+    @property
+    def channel_s(self) -> np.ndarray:
+        """Centre of each channel along the array ``(n_channels,) float``, mm from the tip."""
+        return self.first_channel_mm + self.pitch_mm * np.arange(self.n_channels, dtype=np.float64)
+
+    @property
+    def contact_channel(self) -> np.ndarray:
+        """Channel (1-based) of each contact ``(n_contacts,) int64``, contact 1 first."""
+        return np.repeat(np.arange(1, self.n_channels + 1, dtype=np.int64), self.channel_contacts)
+
+    @property
+    def contact_s(self) -> np.ndarray:
+        """Centre of each contact along the array ``(n_contacts,) float``, mm from the tip."""
+        out = []
+        for c, n in zip(self.channel_s, self.channel_contacts):
+            if n == 1:
+                out.append(c)
+            else:
+                out.extend((c - 0.5 * self.pair_spacing_mm, c + 0.5 * self.pair_spacing_mm))
+        return np.asarray(out, dtype=np.float64)
+
+    @property
+    def contact_extent(self) -> np.ndarray:
+        """Apical and basal edge of each contact ``(n_contacts, 2) float``, mm from the tip."""
+        s = self.contact_s
+        h = 0.5 * self.contact_width_mm
+        return np.stack([s - h, s + h], axis=1)
+
+    # ------------------------------------------------------------------ shape
+    def semi_axes(self, s: Any) -> np.ndarray:
+        """Outer semi-axes of the cross-section at arc length ``s``.
+
+        Parameters
+        ----------
+        s : (k,) float, mm
+            Arc lengths from the tip, in ``[0, length_mm]``.
+
+        Returns
+        -------
+        (k, 2) float, mm
+            ``(a, b)``: semi-axis along x and along y. On the tip cap they follow the
+            half-ellipsoid, so both are 0 at ``s = 0``.
+        """
+        s = np.atleast_1d(np.asarray(s, dtype=np.float64))
+        at, bt = 0.5 * self.tip_width_mm, 0.5 * self.tip_height_mm
+        rb = 0.5 * self.base_diameter_mm
+        c, te = float(self.tip_cap_length_mm), float(self.taper_end_mm)
+        f = np.clip((s - c) / (te - c), 0.0, 1.0) if te > c else (s >= c).astype(np.float64)
+        a = at + (rb - at) * f
+        b = bt + (rb - bt) * f
+        on_cap = s < c
+        if np.any(on_cap):
+            g = np.sqrt(np.clip(1.0 - ((c - s[on_cap]) / c) ** 2, 0.0, 1.0))
+            a[on_cap] = at * g
+            b[on_cap] = bt * g
+        return np.stack([a, b], axis=1)
+
+    def radius(self, s: Any) -> np.ndarray:
+        """Equivalent radius ``sqrt(a · b)`` of the cross-section ``(k,) float`` mm at ``s``."""
+        ab = self.semi_axes(s)
+        return np.sqrt(ab[:, 0] * ab[:, 1])
+
+    def _pieces(self, z0: float, z1: float) -> list[tuple[float, float]]:
+        """Split ``[z0, z1]`` (on the body, beyond the cap) at the taper end."""
+        te = float(self.taper_end_mm)
+        if z0 < te < z1:
+            return [(z0, te), (te, z1)]
+        return [(z0, z1)]
+
+    def _gauss(self, z0: float, z1: float) -> tuple[np.ndarray, np.ndarray]:
+        x, w = _GAUSS_Z
+        zs, ws = [], []
+        for a, b in self._pieces(z0, z1):
+            zs.append(0.5 * (b - a) * x + 0.5 * (a + b))
+            ws.append(0.5 * (b - a) * w)
+        return np.concatenate(zs), np.concatenate(ws)
+
+    def _slopes(self, z: np.ndarray) -> np.ndarray:
+        c, te = float(self.tip_cap_length_mm), float(self.taper_end_mm)
+        rb = 0.5 * self.base_diameter_mm
+        at, bt = 0.5 * self.tip_width_mm, 0.5 * self.tip_height_mm
+        inside = (z > c) & (z < te)
+        da = np.where(inside, (rb - at) / (te - c) if te > c else 0.0, 0.0)
+        db = np.where(inside, (rb - bt) / (te - c) if te > c else 0.0, 0.0)
+        return np.stack([da, db], axis=1)
+
+    @property
+    def carrier_volume_mm3(self) -> float:
+        """Exact volume of the whole carrier (silicone plus contacts), mm³."""
+        at, bt = 0.5 * self.tip_width_mm, 0.5 * self.tip_height_mm
+        cap = 2.0 / 3.0 * math.pi * at * bt * float(self.tip_cap_length_mm)
+        z, w = self._gauss(float(self.tip_cap_length_mm), self.length_mm)
+        ab = self.semi_axes(z)
+        return float(cap + math.pi * np.sum(w * ab[:, 0] * ab[:, 1]))
+
+    def _sector_half_angle(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Parametric half-angle of the contact sector on the ellipse (a, b)."""
+        al = math.radians(0.5 * self.contact_angle_deg)
+        return np.arctan2(a * math.sin(al), b * math.cos(al))
+
+    @property
+    def contact_volumes_mm3(self) -> np.ndarray:
+        """Exact volume of each contact ``(n_contacts,) float``, mm³."""
+        t = self.contact_thickness_mm
+        out = []
+        for z0, z1 in self.contact_extent:
+            z, w = self._gauss(z0, z1)
+            ab = self.semi_axes(z)
+            a, b = ab[:, 0], ab[:, 1]
+            sec_o = a * b * self._sector_half_angle(a, b)
+            sec_i = (a - t) * (b - t) * self._sector_half_angle(a - t, b - t)
+            out.append(np.sum(w * (sec_o - sec_i)))
+        return np.asarray(out, dtype=np.float64)
+
+    @property
+    def contact_areas_mm2(self) -> np.ndarray:
+        """Exact exposed (outer) area of each contact ``(n_contacts,) float``, mm².
+
+        The carrier surface is ``(a(z) cos t, b(z) sin t, z)``; a contact covers the
+        parametric angles ``|t| <= t_α(z)`` that correspond to the polar angles
+        ``|φ| <= contact_angle_deg / 2``. The surface integral is done by Gauss quadrature.
+        """
+        xt, wt = _GAUSS_T
+        out = []
+        for z0, z1 in self.contact_extent:
+            z, wz = self._gauss(z0, z1)
+            ab = self.semi_axes(z)
+            d = self._slopes(z)
+            a, b, da, db = ab[:, 0:1], ab[:, 1:2], d[:, 0:1], d[:, 1:2]
+            ta = self._sector_half_angle(ab[:, 0], ab[:, 1])[:, None]
+            tt = ta * xt[None, :]
+            ct, st = np.cos(tt), np.sin(tt)
+            n = np.sqrt((b * ct) ** 2 + (a * st) ** 2 + (a * db * st**2 + da * b * ct**2) ** 2)
+            out.append(np.sum(wz[:, None] * ta * wt[None, :] * n))
+        return np.asarray(out, dtype=np.float64)
+
+    @property
+    def silicone_volume_mm3(self) -> float:
+        """Volume of the silicone carrier without the contacts, mm³."""
+        return self.carrier_volume_mm3 - float(self.contact_volumes_mm3.sum())
+
+    # ------------------------------------------------------------------ export
+    def to_dict(self) -> dict[str, Any]:
+        """Plain (TOML/JSON-friendly) dictionary of every field, derived ones resolved."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["channel_contacts"] = list(self.channel_contacts)
+        d["sources"] = dict(self.sources)
+        return d
+
+    def geometry_key(self) -> dict[str, Any]:
+        """The fields that define the geometry (no name, description or sources)."""
+        d = self.to_dict()
+        return {k: d[k] for k in _GEOMETRY_FIELDS}
+
+    def summary(self) -> str:
+        """A few human-readable lines describing the design."""
+        pairs = sum(1 for n in self.channel_contacts if n == 2)
+        lines = [
+            f"{self.name}: {self.description}".rstrip(": "),
+            f"  length {self.length_mm:g} mm, tip {self.tip_width_mm:g} x "
+            f"{self.tip_height_mm:g} mm,"
+            f" base {self.base_diameter_mm:g} mm (taper to s = {self.taper_end_mm:.4g} mm)",
+            f"  {self.n_contacts} contacts in {self.n_channels} channels "
+            f"({self.n_channels - pairs} single, {pairs} pairs), pitch {self.pitch_mm:g} mm, "
+            f"active range {self.active_range_mm:.4g} mm from s = {self.first_channel_mm:g} mm",
+            f"  contacts {self.contact_width_mm:g} mm long, {self.contact_angle_deg:g} deg on +x,"
+            f" {self.contact_thickness_mm:g} mm deep",
+        ]
+        return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- loading
+def list_designs() -> tuple[str, ...]:
+    """Names of the built-in designs, in table order (``"FLEX28"`` is the default)."""
+    return tuple(_TABLE["designs"])
+
+
+_ALLOWED_KEYS = tuple(f.name for f in fields(ElectrodeDesign))
+
+
+def design_from_mapping(data: Mapping[str, Any], *, name: str | None = None,
+                        origin: str = "user input") -> ElectrodeDesign:
+    """Build a design from a mapping of fields (as read from TOML).
+
+    Parameters
+    ----------
+    data : Mapping[str, Any]
+        Field values. ``extends = "<built-in name>"`` starts from that design; fields not
+        given take the built-in's values (or the table defaults), except that the active range
+        follows a changed pitch or channel layout. ``sources`` may be a table
+        of per-field source strings; fields without one get ``origin``.
+    name : str, optional
+        The design name if ``data`` has none.
+    origin : str
+        Source string for the fields given in ``data``.
+
+    Raises
+    ------
+    ConfigError
+        On unknown keys, missing required fields or any invalid value.
+    """
+    data = dict(data)
+    extends = data.pop("extends", None)
+    unknown = sorted(set(data) - set(_ALLOWED_KEYS))
+    if unknown:
+        raise ConfigError(
+            f"electrode design: unknown key(s) {unknown}; valid keys are "
+            f"{sorted(_ALLOWED_KEYS) + ['extends']}"
+        )
+    given_sources = dict(data.pop("sources", {}) or {})
+    if extends is not None:
+        base = _builtin(str(extends)).to_dict()
+        base_sources = base.pop("sources")
+        for f in ("active_range_mm", "taper_end_mm", "tip_cap_length_mm"):
+            if base_sources[f].startswith("derived"):
+                base[f] = None
+        if ("pitch_mm" in data or "channel_contacts" in data) and "active_range_mm" not in data:
+            base["active_range_mm"] = None  # follows the new pitch or layout
+        merged = {**base, **data}
+        sources = {**base_sources, **{k: origin for k in data if k in _GEOMETRY_FIELDS}}
+    else:
+        merged = {k: v for k, v in _DEFAULTS.items() if k != "sources"}
+        merged.update(data)
+        sources = {k: origin for k in data if k in _GEOMETRY_FIELDS}
+    sources.update({str(k): str(v) for k, v in given_sources.items()})
+    if name is not None and "name" not in data:
+        merged["name"] = name
+    required = ("name", "length_mm", "tip_width_mm", "tip_height_mm", "base_diameter_mm",
+                "pitch_mm", "channel_contacts")
+    missing = [k for k in required if merged.get(k) is None]
+    if missing:
+        raise ConfigError(
+            f"electrode design {merged.get('name', '?')!r}: missing required field(s) {missing} "
+            f"(or give extends = one of {list(list_designs())})"
+        )
+    for k in sources:
+        if k not in _GEOMETRY_FIELDS:
+            raise ConfigError(
+                f"electrode design: sources: unknown key {k!r}; valid keys are "
+                f"{list(_GEOMETRY_FIELDS)}"
+            )
+    merged["sources"] = sources
+    try:
+        return ElectrodeDesign(**merged)
+    except TypeError as exc:  # a wrong type the validators did not turn into a ConfigError
+        raise ConfigError(f"electrode design {merged.get('name')!r}: {exc}") from exc
+
+
+def _builtin(name: str) -> ElectrodeDesign:
+    table = _TABLE["designs"]
+    lookup = {k.lower(): k for k in table}
+    key = lookup.get(name.strip().lower())
+    if key is None:
+        raise ConfigError(
+            f"design: expected a built-in design name (one of {list(list_designs())}) or the "
+            f"path of a .toml file, got {name!r}"
+        )
+    entry = dict(table[key])
+    sources = dict(entry.pop("sources", {}))
+    return design_from_mapping({**entry, "sources": sources}, name=key, origin="designs.toml")
+
+
+def load_design(name_or_path: "str | Path | ElectrodeDesign" = DEFAULT_DESIGN) -> ElectrodeDesign:
+    """Return a built-in design by name (case-insensitive) or read a user design file.
+
+    Parameters
+    ----------
+    name_or_path : str or Path or ElectrodeDesign
+        A name from :func:`list_designs`, or the path of a TOML file holding either a
+        ``[design]`` table or the fields at top level (see :func:`design_from_mapping`; the
+        file name is the default design name). A design instance is returned unchanged.
+
+    Returns
+    -------
+    ElectrodeDesign
+
+    Raises
+    ------
+    ConfigError
+        Unknown name (the message lists the valid ones), unreadable file or invalid design.
+
+    Examples
+    --------
+    >>> load_design("flex28").n_contacts
+    19
+    """
+    if isinstance(name_or_path, ElectrodeDesign):
+        return name_or_path
+    if not isinstance(name_or_path, (str, Path)):
+        raise ConfigError(
+            f"design: expected a design name, a .toml path or an ElectrodeDesign, got "
+            f"{type(name_or_path).__name__}"
+        )
+    text = str(name_or_path)
+    path = Path(text).expanduser()
+    looks_like_file = isinstance(name_or_path, Path) or text.lower().endswith(".toml") or (
+        path.exists() and path.is_file())
+    if not looks_like_file:
+        return _builtin(text)
+    if not path.is_file():
+        raise ConfigError(f"design: expected an existing .toml file, got {text!r} (not found)")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"design: could not read the TOML file {text!r}: {exc}") from exc
+    if "design" in data:
+        if set(data) - {"design"}:
+            raise ConfigError(
+                f"design: {text!r}: expected only a [design] table, got also "
+                f"{sorted(set(data) - {'design'})}"
+            )
+        data = data["design"]
+    logger.debug("reading electrode design from %s", path)
+    return design_from_mapping(data, name=path.stem, origin=f"user file {path.name}")

@@ -1,0 +1,39 @@
+"""Export of the labelled volume model: a meshio-style format registry.
+
+>>> from cimodel import export
+>>> sorted(export.formats())
+['inp', 'materials.json', 'msh', 'vtu', 'xdmf']
+
+``export.write(path, mesh, format=None, materials=None, stimulation=None, **opts)`` picks
+the format from the name or the extension; ``export.read(path)`` returns a
+:class:`~cimodel.volume.TetMesh`. Each format module registers itself on import; gmsh,
+meshio and h5py are imported only when a file is written or read.
+"""
+
+from . import gmsh_msh, materials_json, meshio_formats  # noqa: F401  (register formats)
+from ._registry import (
+    Format,
+    deregister_format,
+    format_for_path,
+    formats,
+    read,
+    register_format,
+    write,
+)
+from .gmsh_msh import OUTER_BOUNDARY_TAG, label_boundaries
+from .materials_json import MaterialsFile, read_materials_json, write_materials_json
+
+__all__ = [
+    "Format",
+    "register_format",
+    "deregister_format",
+    "formats",
+    "format_for_path",
+    "write",
+    "read",
+    "write_materials_json",
+    "read_materials_json",
+    "MaterialsFile",
+    "label_boundaries",
+    "OUTER_BOUNDARY_TAG",
+]

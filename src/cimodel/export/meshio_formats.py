@@ -1,0 +1,392 @@
+"""VTU, XDMF and Abaqus ``.inp`` through meshio.
+
+* ``vtu`` (ParaView): cell data ``label`` (int32); with materials also
+  ``conductivity_S_per_m`` and ``resistivity_ohm_m``.
+* ``xdmf`` + ``.h5`` (FEniCS / dolfinx): the same cell data. With dolfinx:
+  ``XDMFFile(comm, path, "r").read_mesh(name="Grid")`` and
+  ``read_meshtags(mesh, name="Grid", attribute_name="label")``.
+* ``inp`` (Abaqus, CalculiX): ``C3D4`` elements and one element set per label, named by
+  the label name (``*ELSET, ELSET=bone``).
+
+Every file carries the metadata record of :func:`~cimodel.export._registry.file_metadata`
+(cimodel version, label names, materials, stimulation): as an XML comment after the root
+element (VTU, XDMF; also as attributes of the HDF5 root), or as ``**`` comment lines at the
+end (inp). meshio's VTU writer changes the cell sets of the object it gets, so each write
+builds a fresh ``meshio.Mesh``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._version import __version__
+from ..errors import ExportError
+from ..materials.tables import MaterialTable, Stimulation
+from ..volume.mesh import LABEL_NAMES, TetMesh
+from ._registry import (
+    METADATA_TAG,
+    atomic_path,
+    file_metadata,
+    label_names_from_metadata,
+    metadata_json,
+    register_format,
+    staging_dir,
+)
+
+__all__ = ["write_vtu", "read_vtu", "write_xdmf", "read_xdmf", "write_inp", "read_inp"]
+
+logger = logging.getLogger(__name__)
+
+#: Name of the label cell-data array (VTU, XDMF).
+LABEL_ARRAY = "label"
+_XML_META = re.compile(r"<!--\s*" + METADATA_TAG + r" (.*?)\s*-->", re.S)
+_INP_PREFIX = f"**{METADATA_TAG}:"
+_INP_CHUNK = 80 - len(_INP_PREFIX)  # keep comment lines within the classic 80-column card
+_TAIL_BYTES = 1 << 16
+
+
+def _meshio() -> Any:
+    import meshio
+
+    return meshio
+
+
+def _cell_data(mesh: TetMesh, materials: MaterialTable | None) -> dict[str, list[np.ndarray]]:
+    data = {LABEL_ARRAY: [np.asarray(mesh.labels, dtype=np.int32).copy()]}
+    if materials is not None:
+        sigma = materials.per_cell(mesh.labels, mesh.label_names)
+        data["conductivity_S_per_m"] = [sigma]
+        data["resistivity_ohm_m"] = [1.0 / sigma]
+    return data
+
+
+def _fresh_meshio_mesh(mesh: TetMesh, **kwargs: Any) -> Any:
+    # A new object with copies of the arrays for every writer (meshio may modify them).
+    meshio = _meshio()
+    return meshio.Mesh(
+        np.array(mesh.points, dtype=np.float64),
+        [("tetra", np.array(mesh.tets, dtype=np.int64))],
+        **kwargs,
+    )
+
+
+def _append_xml_comment(path: Path, meta: dict[str, Any]) -> None:
+    # A comment after the root element is well-formed XML (the "Misc" production).
+    with open(path, "a", encoding="utf-8") as fh:
+        fh.write(f"\n<!-- {METADATA_TAG} {metadata_json(meta)} -->\n")
+
+
+def _read_tail(path: Path) -> str:
+    size = os.path.getsize(path)
+    with open(path, "rb") as fh:
+        fh.seek(max(0, size - _TAIL_BYTES))
+        return fh.read().decode("utf-8", errors="replace")
+
+
+def _xml_metadata(path: Path) -> dict[str, Any] | None:
+    found = _XML_META.findall(_read_tail(path))
+    if not found:
+        return None
+    try:
+        return json.loads(found[-1])
+    except json.JSONDecodeError:
+        logger.warning("%s: unreadable %s comment ignored", path, METADATA_TAG)
+        return None
+
+
+def _to_tetmesh(m: Any, path: Path, meta: dict[str, Any] | None) -> TetMesh:
+    """TetMesh from a meshio mesh with a ``label`` cell-data array (or a known alias)."""
+    blocks = [i for i, c in enumerate(m.cells) if c.type == "tetra"]
+    others = sorted({c.type for c in m.cells if c.type != "tetra"})
+    if others:
+        logger.warning("%s: cells of type %s ignored (only tetra is read)", path, others)
+    if not blocks:
+        raise ExportError(f"{path}: no tetrahedra found, expected a volume mesh")
+    tets = np.concatenate([np.asarray(m.cells[i].data, dtype=np.int64) for i in blocks])
+    key = next(
+        (k for k in (LABEL_ARRAY, "gmsh:physical", "medit:ref", "cell_tags") if k in m.cell_data),
+        None,
+    )
+    if key is None:
+        raise ExportError(
+            f"{path}: no cell data '{LABEL_ARRAY}' found; arrays present: {sorted(m.cell_data)}"
+        )
+    labels = np.concatenate([np.asarray(m.cell_data[key][i]).ravel() for i in blocks])
+    names = label_names_from_metadata(meta)
+    label_names = {
+        lab: names.get(lab) or LABEL_NAMES.get(lab) or f"label_{lab}"
+        for lab in np.unique(labels).astype(int).tolist()
+    }
+    return TetMesh(
+        points=np.asarray(m.points, dtype=np.float64)[:, :3],
+        tets=tets,
+        labels=labels.astype(np.int32),
+        label_names=label_names,
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# VTU
+
+_VTU_COMPRESSION = ("zlib", "lzma", None)
+
+
+def write_vtu(
+    path: Path,
+    mesh: TetMesh,
+    *,
+    materials: MaterialTable | None = None,
+    stimulation: Stimulation | None = None,
+    binary: bool = True,
+    compression: str | None = "zlib",
+) -> None:
+    """Write ``mesh`` as VTK XML unstructured grid (``.vtu``) with cell data ``label``.
+
+    Parameters
+    ----------
+    path : Path
+        Output file (written to a temporary name, then renamed).
+    mesh : TetMesh
+    materials : MaterialTable, optional
+        Adds cell data ``conductivity_S_per_m`` and ``resistivity_ohm_m``; recorded in the
+        metadata comment.
+    stimulation : Stimulation, optional
+        Recorded in the metadata comment.
+    binary : bool
+        Base64-encoded binary arrays (default) instead of ASCII.
+    compression : {"zlib", "lzma", None}
+        Compression of binary arrays.
+    """
+    if not isinstance(binary, bool):
+        raise ExportError(f"binary: expected True or False, got {binary!r}")
+    if compression not in _VTU_COMPRESSION:
+        raise ExportError(
+            f"compression: expected one of {list(_VTU_COMPRESSION)}, got {compression!r}"
+        )
+    meshio = _meshio()
+    m = _fresh_meshio_mesh(mesh, cell_data=_cell_data(mesh, materials))
+    meta = file_metadata(mesh, "vtu", materials, stimulation)
+    with atomic_path(path) as tmp:
+        meshio.vtu.write(str(tmp), m, binary=binary, compression=compression if binary else None)
+        _append_xml_comment(tmp, meta)
+
+
+def read_vtu(path: Path) -> TetMesh:
+    """Read a ``.vtu`` file with a ``label`` cell-data array into a :class:`TetMesh`."""
+    meshio = _meshio()
+    return _to_tetmesh(meshio.vtu.read(str(path)), path, _xml_metadata(path))
+
+
+# ---------------------------------------------------------------------------------------
+# XDMF + HDF5
+
+_XDMF_COMPRESSION = ("gzip", None)
+
+
+def write_xdmf(
+    path: Path,
+    mesh: TetMesh,
+    *,
+    materials: MaterialTable | None = None,
+    stimulation: Stimulation | None = None,
+    compression: str | None = "gzip",
+) -> None:
+    """Write ``mesh`` as XDMF 3 with its arrays in an HDF5 file beside it.
+
+    ``model.xdmf`` gets ``model.h5`` in the same directory (an existing one is replaced).
+    The grid is named ``"Grid"``, the cell data ``label`` (int32), plus
+    ``conductivity_S_per_m`` and ``resistivity_ohm_m`` with materials.
+
+    Parameters
+    ----------
+    path : Path
+        Output ``.xdmf`` file. Both files are written in a temporary directory and moved
+        into place, the ``.h5`` first.
+    mesh : TetMesh
+    materials : MaterialTable, optional
+    stimulation : Stimulation, optional
+        Recorded in the metadata (XML comment and HDF5 root attributes).
+    compression : {"gzip", None}
+        HDF5 dataset compression (gzip level 4, as meshio).
+    """
+    if compression not in _XDMF_COMPRESSION:
+        raise ExportError(
+            f"compression: expected one of {list(_XDMF_COMPRESSION)}, got {compression!r}"
+        )
+    import h5py
+
+    meshio = _meshio()
+    m = _fresh_meshio_mesh(mesh, cell_data=_cell_data(mesh, materials))
+    meta = file_metadata(mesh, "xdmf", materials, stimulation)
+    path = Path(path)
+    h5_final = path.with_suffix(".h5")
+    with staging_dir(path) as stage:
+        xdmf_tmp = stage / path.name
+        h5_tmp = xdmf_tmp.with_suffix(".h5")
+        meshio.xdmf.write(str(xdmf_tmp), m, data_format="HDF", compression=compression)
+        with h5py.File(h5_tmp, "a") as h5:
+            h5.attrs["cimodel_version"] = meta["cimodel_version"]
+            h5.attrs[METADATA_TAG] = json.dumps(meta)
+        _append_xml_comment(xdmf_tmp, meta)
+        os.replace(h5_tmp, h5_final)
+        os.replace(xdmf_tmp, path)
+
+
+def read_xdmf(path: Path) -> TetMesh:
+    """Read an XDMF (+ HDF5) file with a ``label`` cell-data array into a :class:`TetMesh`."""
+    meshio = _meshio()
+    return _to_tetmesh(meshio.xdmf.read(str(path)), path, _xml_metadata(path))
+
+
+# ---------------------------------------------------------------------------------------
+# Abaqus / CalculiX .inp
+
+
+def write_inp(
+    path: Path,
+    mesh: TetMesh,
+    *,
+    materials: MaterialTable | None = None,
+    stimulation: Stimulation | None = None,
+    float_fmt: str = ".16e",
+) -> None:
+    """Write ``mesh`` as an Abaqus input file: ``C3D4`` elements, one ``*ELSET`` per label.
+
+    Node and element numbers are 1-based (``k + 1``). The metadata is appended as comment
+    lines ``**cimodel-metadata:<json chunk>`` (at most 80 characters each).
+
+    Parameters
+    ----------
+    path : Path
+        Output file (written to a temporary name, then renamed).
+    mesh : TetMesh
+    materials : MaterialTable, optional
+        Recorded in the metadata comment (no ``*MATERIAL`` cards are written).
+    stimulation : Stimulation, optional
+        Recorded in the metadata comment.
+    float_fmt : str
+        Format of coordinates; the default ``".16e"`` (17 significant digits) round-trips
+        float64 exactly.
+    """
+    try:
+        format(1.0 / 3.0, float_fmt)
+    except (ValueError, TypeError):
+        raise ExportError(
+            f"float_fmt: expected a float format such as '.16e', got {float_fmt!r}"
+        ) from None
+    meshio = _meshio()
+    sets = {
+        mesh.label_names[lab]: [np.nonzero(mesh.labels == lab)[0]]
+        for lab in np.unique(mesh.labels).tolist()
+    }
+    bad = [n for n in sets if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", n)]
+    if bad:
+        raise ExportError(f"inp: label names {bad} are not valid Abaqus set names")
+    m = _fresh_meshio_mesh(mesh, cell_sets=sets)
+    text = metadata_json(file_metadata(mesh, "inp", materials, stimulation))
+    with atomic_path(path) as tmp:
+        meshio.abaqus.write(str(tmp), m, float_fmt=float_fmt)
+        with open(tmp, "a", encoding="ascii") as fh:
+            fh.write(f"** written by cimodel v{__version__}\n")
+            for i in range(0, len(text), _INP_CHUNK):
+                fh.write(f"{_INP_PREFIX}{text[i : i + _INP_CHUNK]}\n")
+
+
+def _inp_metadata(path: Path) -> dict[str, Any] | None:
+    lines = [
+        ln[len(_INP_PREFIX) :] for ln in _read_tail(path).splitlines() if ln.startswith(_INP_PREFIX)
+    ]
+    if not lines:
+        return None
+    try:
+        return json.loads("".join(lines))
+    except json.JSONDecodeError:
+        logger.warning("%s: unreadable %s comment ignored", path, METADATA_TAG)
+        return None
+
+
+def read_inp(path: Path) -> TetMesh:
+    """Read an Abaqus ``.inp`` file into a :class:`TetMesh`; labels from the element sets.
+
+    Set names are matched (case-insensitively, as Abaqus does) to the label names recorded
+    in the file's metadata, else to :data:`LABEL_NAMES`; unknown names get new ids from 100
+    up. Every tetrahedron must be in exactly one set.
+    """
+    meshio = _meshio()
+    m = meshio.abaqus.read(str(path))
+    meta = _inp_metadata(path)
+    blocks = [i for i, c in enumerate(m.cells) if c.type == "tetra"]
+    if not blocks:
+        raise ExportError(f"{path}: no tetrahedra (C3D4) found, expected a volume mesh")
+    others = sorted({c.type for c in m.cells if c.type != "tetra"})
+    if others:
+        logger.warning("%s: cells of type %s ignored (only tetra is read)", path, others)
+    offsets = np.cumsum([0] + [len(m.cells[i].data) for i in blocks])
+    tets = np.concatenate([np.asarray(m.cells[i].data, dtype=np.int64) for i in blocks])
+
+    known = {v.lower(): k for k, v in LABEL_NAMES.items()}
+    known.update({v.lower(): k for k, v in label_names_from_metadata(meta).items()})
+    labels = np.zeros(len(tets), dtype=np.int32)
+    label_names: dict[int, str] = {}
+    next_id = 100
+    for name, per_block in m.cell_sets.items():
+        idx = [
+            np.asarray(per_block[i], dtype=np.int64) + offsets[j]
+            for j, i in enumerate(blocks)
+            if i < len(per_block) and len(per_block[i])
+        ]
+        if not idx:
+            continue
+        if name.lower() in known:
+            lab = known[name.lower()]
+        else:
+            while next_id in label_names or next_id in known.values():
+                next_id += 1
+            lab = next_id
+            logger.warning("%s: element set %r is not a known label; given id %d", path, name, lab)
+        sel = np.concatenate(idx)
+        if np.any(labels[sel] != 0):
+            raise ExportError(f"{path}: element set {name!r} overlaps another set")
+        labels[sel] = lab
+        label_names[lab] = name
+    if np.any(labels == 0):
+        raise ExportError(
+            f"{path}: {int(np.count_nonzero(labels == 0))} tetrahedra are in no element set; "
+            "expected one set per label"
+        )
+    return TetMesh(
+        points=np.asarray(m.points, dtype=np.float64),
+        tets=tets,
+        labels=labels,
+        label_names=label_names,
+    )
+
+
+register_format(
+    "vtu",
+    [".vtu"],
+    write_vtu,
+    read_vtu,
+    description="VTK XML unstructured grid (ParaView), cell data 'label'",
+)
+register_format(
+    "xdmf",
+    [".xdmf", ".xmf"],
+    write_xdmf,
+    read_xdmf,
+    description="XDMF 3 + HDF5 (FEniCS/dolfinx), cell data 'label'",
+)
+register_format(
+    "inp",
+    [".inp"],
+    write_inp,
+    read_inp,
+    description="Abaqus/CalculiX input, C3D4 elements, one *ELSET per label",
+)

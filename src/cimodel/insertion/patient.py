@@ -1,0 +1,171 @@
+"""The scala tympani of a cochlea as a swept lumen, and trajectories carried between cochleae.
+
+The insertion simulation runs once on the reference cochlea (the mean of the shape model)
+and its trajectory is carried to every patient through the shape model's correspondence,
+as in section 2.2 of Mangado et al.: each trajectory point is written in *section
+coordinates* of the reference scala tympani (the position between two corresponded section
+rings, and the offset from the nearest wall point in units of the local section), then
+rebuilt from the patient's rings. Because patients' sections differ in size, the rebuilt
+trajectory is then pushed clear of the patient's wall by the array's radius where needed.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validation import as_points
+from ..anatomy.generator import Cochlea
+from ..errors import ConfigError, InsertionError
+from .lumen import SweptLumen
+
+__all__ = ["scala_tympani_lumen", "SectionCoordinates", "to_section_coordinates",
+           "from_section_coordinates", "clear_of_wall"]
+
+logger = logging.getLogger(__name__)
+
+
+def _section_frames(rings: np.ndarray, axis_point: np.ndarray, axis_dir: np.ndarray):
+    """Origins ``(n, 3)``, frames ``(n, 3, 3)`` (rows t, e1, e2) and CCW profiles ``(n, m, 2)``."""
+    centres = rings.mean(axis=1)
+    x = rings - centres[:, None, :]
+    # plane normal of each ring: the direction of least spread
+    _, _, vt = np.linalg.svd(x, full_matrices=False)
+    t = vt[:, 2, :]
+    along = np.gradient(centres, axis=0)
+    t *= np.sign(np.einsum("ij,ij->i", t, along))[:, None]
+    # e1: away from the modiolar axis, in the section plane
+    radial = centres - axis_point - np.outer((centres - axis_point) @ axis_dir, axis_dir)
+    e1 = radial - np.einsum("ij,ij->i", radial, t)[:, None] * t
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(t, e1)
+    frames = np.stack([t, e1, e2], axis=1)
+    prof = np.stack([np.einsum("nmk,nk->nm", x, e1), np.einsum("nmk,nk->nm", x, e2)], axis=-1)
+    p0, p1 = prof, np.roll(prof, -1, axis=1)
+    area = 0.5 * (p0[..., 0] * p1[..., 1] - p1[..., 0] * p0[..., 1]).sum(axis=1)
+    if np.all(area < 0):
+        prof = prof[:, ::-1]
+    elif not np.all(area > 0):
+        raise InsertionError("the scala tympani rings do not have a consistent orientation")
+    return centres, frames, prof
+
+
+def scala_tympani_lumen(cochlea: Cochlea, *, guide_radius_mm: float | None = None) -> SweptLumen:
+    """The scala tympani of ``cochlea`` as a :class:`SweptLumen` (its section rings)."""
+    if not isinstance(cochlea, Cochlea):
+        raise ConfigError(f"cochlea: expected a Cochlea, got {type(cochlea).__name__}")
+    point, axis = cochlea.modiolar_axis
+    origins, frames, profiles = _section_frames(cochlea.st_rings(), point, axis)
+    lumen = SweptLumen(origins=origins, frames=frames, profiles=profiles)
+    return lumen.with_guide(guide_radius_mm) if guide_radius_mm is not None else lumen
+
+
+@dataclass(frozen=True)
+class SectionCoordinates:
+    """Trajectory points in the section coordinates of a scala tympani.
+
+    Attributes
+    ----------
+    u : (k,) float
+        Position along the rings (ring index plus fraction); < 0 before the round window
+        (then the point lies on the straight extension of the entrance).
+    local : (k, 2) float
+        Offset from the section centroid along (e1, e2), in units of the section's
+        half-extent along e1 and e2.
+    axial_mm : (k,) float
+        For points before the first or beyond the last ring: distance along the section
+        normal from that ring's plane (mm); 0 in between.
+    """
+
+    u: np.ndarray
+    local: np.ndarray
+    axial_mm: np.ndarray
+
+
+def _interp_sections(lumen: SweptLumen, u: np.ndarray):
+    n = lumen.n_sections
+    uc = np.clip(u, 0.0, n - 1.0)
+    i = np.minimum(np.floor(uc).astype(int), n - 2)
+    f = (uc - i)[:, None]
+    o = (1 - f) * lumen.origins[i] + f * lumen.origins[i + 1]
+    fr = (1 - f)[:, :, None] * lumen.frames[i] + f[:, :, None] * lumen.frames[i + 1]
+    # re-orthonormalise the interpolated frames
+    t = fr[:, 0] / np.linalg.norm(fr[:, 0], axis=1, keepdims=True)
+    e1 = fr[:, 1] - np.einsum("ij,ij->i", fr[:, 1], t)[:, None] * t
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(t, e1)
+    prof = (1 - f)[:, :, None] * lumen.profiles[i] + f[:, :, None] * lumen.profiles[i + 1]
+    centre2d = prof.mean(axis=1)
+    half = 0.5 * (prof.max(axis=1) - prof.min(axis=1))
+    return o, t, e1, e2, centre2d, half
+
+
+def to_section_coordinates(lumen: SweptLumen, points: np.ndarray) -> SectionCoordinates:
+    """Write ``points`` ``(k, 3)`` in the section coordinates of ``lumen``."""
+    pts = as_points(points, "points")
+    base = lumen.without_guide() if lumen.guide_radius_mm is not None else lumen
+    u = np.asarray(base.locate(pts), dtype=np.float64)
+    o, t, e1, e2, c2, half = _interp_sections(base, u)
+    d = pts - o
+    outside = (u <= 0.0) | (u >= base.n_sections - 1.0)
+    axial = np.where(outside, np.einsum("ij,ij->i", d, t), 0.0)
+    q = np.stack([np.einsum("ij,ij->i", d, e1), np.einsum("ij,ij->i", d, e2)], axis=1)
+    local = (q - c2) / half
+    return SectionCoordinates(u=u, local=local, axial_mm=axial)
+
+
+def from_section_coordinates(lumen: SweptLumen, coords: SectionCoordinates) -> np.ndarray:
+    """Rebuild points ``(k, 3)`` from section coordinates in another (corresponded) lumen."""
+    base = lumen.without_guide() if lumen.guide_radius_mm is not None else lumen
+    o, t, e1, e2, c2, half = _interp_sections(base, coords.u)
+    q = c2 + coords.local * half
+    return o + q[:, :1] * e1 + q[:, 1:] * e2 + coords.axial_mm[:, None] * t
+
+
+def clear_of_wall(
+    lumen: SweptLumen,
+    points: np.ndarray,
+    radius_mm: np.ndarray,
+    *,
+    margin_mm: float = 0.01,
+    iterations: int = 150,
+    tolerance_mm: float = 0.005,
+    smooth: float = 0.25,
+) -> np.ndarray:
+    """Move rod nodes so that each stands at least its radius plus ``margin_mm`` from the wall.
+
+    Nodes too close to the wall are moved along the gradient of the gap; a light Laplacian
+    smoothing between passes keeps the curve fair. If the margin cannot be reached
+    everywhere, an overlap of the rod with the wall up to ``tolerance_mm`` is accepted;
+    beyond that :class:`InsertionError` says the lumen is too narrow for the rod.
+    """
+    x = as_points(points, "points").copy()
+    r = np.asarray(radius_mm, dtype=np.float64)
+    if r.shape != (len(x),):
+        raise ConfigError(f"radius_mm: expected shape ({len(x)},), got {r.shape}")
+    need = r + margin_mm
+    excess = None
+    for it in range(iterations):
+        gap, grad = lumen.gap_and_gradient(x)
+        excess = gap + need  # > 0: closer to the wall than radius + margin
+        bad = excess > 0
+        if not bad.any():
+            return x
+        gn = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-12)
+        x[bad] -= (excess[bad] + 0.2 * margin_mm)[:, None] * gn[bad]
+        if smooth > 0 and len(x) > 2 and it < iterations // 2:
+            lap = np.zeros_like(x)
+            lap[1:-1] = 0.5 * (x[:-2] + x[2:]) - x[1:-1]
+            x += smooth * lap
+    gap = lumen.gap(x)
+    if np.all(gap + r <= tolerance_mm):  # clear of the wall, if not by the full margin
+        logger.info("clear_of_wall: margin %.3f mm not reached everywhere (worst overlap %.4f mm)",
+                    margin_mm, float((gap + r).max()))
+        return x
+    excess = gap + r
+    raise InsertionError(
+        f"the scala tympani is too narrow for the array: a node stays {float(excess.max()):.4f} mm "
+        "closer to the wall than its radius after repositioning"
+    )

@@ -1,0 +1,351 @@
+"""Stage 2: the electrode array placed in a patient's scala tympani.
+
+``insert_array(cochlea, design)`` takes the insertion trajectory (carried from the shape
+model's reference insertion, or simulated on this cochlea), places the detailed array mesh
+along it with parallel-transport frames (eq. 2–5 of Mangado et al.), and measures the result.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Literal, Mapping
+
+import numpy as np
+
+from .._version import __version__
+from ..anatomy.generator import Cochlea
+from ..electrode import ElectrodeDesign, ElectrodeMesh, load_design, mesh_electrode
+from ..errors import ConfigError, InsertionError
+from ..geometry.surface import TriSurface
+from .patient import clear_of_wall, from_section_coordinates, scala_tympani_lumen
+from .placement import (
+    Placement,
+    angular_insertion_depth,
+    area_change,
+    contact_measures,
+    length_change_percent,
+    place_array,
+    signed_distance,
+)
+from .reference import ReferenceInsertion, reference_config, reference_insertion
+from .rod import InsertionResult, simulate_insertion
+
+__all__ = ["ImplantedArray", "insert_array", "patient_trajectory", "INSERTION_KEYS"]
+
+logger = logging.getLogger(__name__)
+
+InsertionMode = Literal["reference", "simulate"]
+
+#: Length of carrier (mm) left outside the round window by a full insertion: the array's
+#: lead continues there, and the volume model needs the array to cross the round window.
+LEAD_OUTSIDE_MM = 1.0
+
+#: Keys of ``insertion.json`` (and of ``summary.json["insertion"]``).
+INSERTION_KEYS = (
+    "depth_mm", "angular_depth_deg", "contacts_inside", "contacts_outside", "length_change_pct",
+    "area_change_pct_mean", "area_change_pct_std", "max_penetration_mm",
+)
+
+
+@dataclass(frozen=True, repr=False, eq=False)
+class ImplantedArray:
+    """An electrode array placed in a cochlea, with its measures.
+
+    Attributes
+    ----------
+    design : ElectrodeDesign
+    mesh : ElectrodeMesh
+        The array mesh in its straight reference configuration.
+    placement : Placement
+        Placed vertices (same order and faces as ``mesh``), centreline and frames.
+    trajectory : (j, 3) float, mm
+        The insertion trajectory used, tip first.
+    trajectory_s : (j,) float, mm
+    entry_s : float
+        Arc length of the round window along the trajectory (mm).
+    insertion : {"reference", "simulate"}
+        Where the trajectory came from.
+    force_depth_mm, force_N : (k,) float
+        Insertion force against depth (from the simulation that made the trajectory).
+    measures : Mapping[str, Any]
+        ``depth_mm``, ``angular_depth_deg``, ``contacts_inside``, ``contacts_outside``,
+        ``length_change_pct``, ``area_change_pct_mean``, ``area_change_pct_std``,
+        ``max_penetration_mm``, and per contact ``contact_angle_deg`` and
+        ``contact_distance_to_axis_mm``.
+    area_change_pct : (m,) float
+        Area change of each triangle of the array mesh (%).
+    """
+
+    design: ElectrodeDesign
+    mesh: ElectrodeMesh
+    placement: Placement
+    trajectory: np.ndarray
+    trajectory_s: np.ndarray
+    entry_s: float
+    insertion: str
+    force_depth_mm: np.ndarray
+    force_N: np.ndarray
+    measures: Mapping[str, Any]
+    area_change_pct: np.ndarray
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "measures", MappingProxyType(dict(self.measures)))
+        object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
+
+    def __repr__(self) -> str:
+        m = self.measures
+        return (f"ImplantedArray({self.design.name}, depth {m['depth_mm']:.1f} mm, "
+                f"{m['angular_depth_deg']:.0f}°, contacts {m['contacts_inside']} in / "
+                f"{m['contacts_outside']} out)")
+
+    def surface(self) -> TriSurface:
+        """The placed array's outer surface (regions ``silicone``, ``contact_k``)."""
+        outer = self.mesh.outer_surface()
+        idx = self._outer_vertex_map()
+        return outer.with_points(self.placement.points[idx])
+
+    def _outer_vertex_map(self) -> np.ndarray:
+        # outer_surface() keeps the mesh's vertex numbering when it uses all vertices;
+        # otherwise it renumbers: map back by coordinates of the straight mesh.
+        outer = self.mesh.outer_surface()
+        if len(outer.points) == len(self.mesh.points):
+            return np.arange(len(self.mesh.points))
+        from scipy.spatial import cKDTree
+
+        d, idx = cKDTree(self.mesh.points).query(outer.points)
+        if d.max() > 1e-9:
+            raise InsertionError("could not map the outer surface onto the array mesh")
+        return idx
+
+    def insertion_record(self) -> dict[str, Any]:
+        """The record written to ``insertion.json``."""
+        return {k: self.measures[k] for k in INSERTION_KEYS} | {
+            k: v for k, v in self.measures.items() if k not in INSERTION_KEYS
+        }
+
+
+def _entry_arc(lumen, traj: np.ndarray, s: np.ndarray) -> float:
+    """Arc length from the tip at which the trajectory crosses the round window (section 0)."""
+    u = np.asarray(lumen.locate(traj), dtype=np.float64)  # > 0 past the round-window plane
+    if u[0] <= 0:
+        raise InsertionError("the trajectory's tip is not inside the scala tympani")
+    out = np.flatnonzero(u <= 0)
+    if len(out) == 0:
+        return float(s[-1])
+    j = int(out[0])
+    f = u[j - 1] / (u[j - 1] - u[j])
+    return float(s[j - 1] + f * (s[j] - s[j - 1]))
+
+
+def patient_trajectory(
+    reference: ReferenceInsertion, cochlea: Cochlea, *, inside_mm: float | None = None,
+    wall_margin_mm: float = 0.01,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The reference trajectory carried into ``cochlea``, kept clear of its wall.
+
+    Parameters
+    ----------
+    reference : ReferenceInsertion
+    cochlea : Cochlea
+    inside_mm : float, optional
+        If the carried trajectory is shorter than this inside the round window (a patient
+        with a shorter duct than the reference), it is continued apically at the same
+        position in the section (as a lateral-wall array follows the wall), as far as the
+        scala tympani is wide enough for the tip.
+    wall_margin_mm : float
+        Clearance (mm) kept between the rod's surface and the wall, beyond its radius.
+        0.01 mm by default (the rod model itself stands 4–20 µm off the wall). For a volume
+        mesh, 0.06 mm leaves a film of fluid that tetrahedra can fill: with 0.01 mm the
+        thinnest tetrahedra of the mean patient's 15-body mesh reach Q_tet 0.001, with
+        0.06 mm its minimum is 0.106 (but the array then goes less deep).
+
+    Returns
+    -------
+    trajectory : (N, 3) float, mm
+        Tip first.
+    radius_mm : (N,) float
+        The rod radius at each point.
+    """
+    lumen = scala_tympani_lumen(cochlea)
+    coords = reference.coords
+    u, local = coords.u, coords.local
+    radius = np.asarray(reference.radius_mm, dtype=np.float64)
+    pts = from_section_coordinates(lumen, coords)
+    if inside_mm is not None:
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        missing = float(inside_mm) - _entry_arc(lumen, pts, s)
+        if missing > 0:
+            ext = _extension(lumen, u[0], local[0], radius[0], missing)
+            if len(ext):
+                k = len(ext)
+                from .patient import SectionCoordinates
+
+                ext_coords = SectionCoordinates(u=ext, local=np.repeat(local[:1], k, axis=0),
+                                                axial_mm=np.zeros(k))
+                pts = np.concatenate([from_section_coordinates(lumen, ext_coords), pts])
+                radius = np.concatenate([np.full(k, radius[0]), radius])
+    guided = lumen.with_guide(float(radius.max()) + 0.05)
+    return clear_of_wall(guided, pts, radius, margin_mm=wall_margin_mm), radius
+
+
+def _extension(lumen, u_tip: float, local_tip: np.ndarray, r_tip: float, missing_mm: float) -> np.ndarray:
+    """Section coordinates (deepest first) continuing the trajectory beyond its tip."""
+    n = lumen.n_sections
+    arc = lumen.arc_length
+    u_max = float(n - 1) - 0.5
+    prof = lumen.profiles
+    half = 0.5 * (prof.max(axis=1) - prof.min(axis=1)).min(axis=1)  # (n,) smallest half-extent
+    s_tip = float(np.interp(u_tip, np.arange(n), arc))
+    us = []
+    step = 0.2
+    s = s_tip
+    while s - s_tip < missing_mm:
+        s += step
+        uu = float(np.interp(s, arc, np.arange(n)))
+        if uu >= u_max or np.interp(uu, np.arange(n), half) < r_tip + 0.03:
+            break
+        us.append(uu)
+    return np.array(us[::-1])
+
+
+def insert_array(
+    cochlea: Cochlea,
+    design: ElectrodeDesign | str = "FLEX28",
+    *,
+    depth_mm: float | None = None,
+    contacts_out: int | None = None,
+    insertion: InsertionMode = "reference",
+    model=None,
+    model_path=None,
+    orientation: float | np.ndarray | None = None,
+    config_overrides: Mapping[str, Any] | None = None,
+    mesh: ElectrodeMesh | None = None,
+    wall_margin_mm: float = 0.01,
+) -> ImplantedArray:
+    """Insert an electrode array into a cochlea.
+
+    Parameters
+    ----------
+    cochlea : Cochlea
+        The patient (an instance of ``model`` when ``insertion="reference"``).
+    design : ElectrodeDesign or str
+        The array (default FLEX28).
+    depth_mm : float, optional
+        Insertion depth: array length inside the round window (mm). By default a full
+        insertion: the array's length less 1 mm (:data:`LEAD_OUTSIDE_MM`), or as deep as
+        the patient's scala tympani allows.
+    contacts_out : int, optional
+        Instead of a depth: leave this many basal contacts outside (partial insertion).
+    insertion : {"reference", "simulate"}
+        ``"reference"`` (default): the trajectory simulated once on the shape model's mean,
+        carried here through the model's correspondence. ``"simulate"``: run the mechanical
+        insertion on this cochlea.
+    model : ShapeModel, optional
+        The shape model the cochlea comes from (default: the shipped model).
+    orientation : float or (3,) float, optional
+        Which way the contacts face (default: towards the modiolar axis).
+    config_overrides : mapping, optional
+        Insertion settings (``youngs_modulus_mpa``, ``friction``, ...) for the simulation.
+    wall_margin_mm : float
+        Clearance kept between the carried trajectory's rod and the wall
+        (see :func:`patient_trajectory`).
+    """
+    t0 = time.perf_counter()
+    if not isinstance(cochlea, Cochlea):
+        raise ConfigError(f"cochlea: expected a Cochlea, got {type(cochlea).__name__}")
+    if insertion not in ("reference", "simulate"):
+        raise ConfigError(f"insertion: expected 'reference' or 'simulate', got {insertion!r}")
+    if depth_mm is not None and contacts_out is not None:
+        raise ConfigError("depth_mm / contacts_out: expected at most one of them, got both")
+    if contacts_out is not None and (int(contacts_out) != contacts_out or not 0 <= contacts_out <= 3):
+        raise ConfigError(f"contacts_out: expected 0, 1, 2 or 3, got {contacts_out!r}")
+    design = load_design(design) if not isinstance(design, ElectrodeDesign) else design
+    if depth_mm is not None and not 0.0 < float(depth_mm) <= design.length_mm:
+        raise ConfigError(
+            f"depth_mm: expected a depth in (0, {design.length_mm:g}] mm (the array length), got {depth_mm!r}"
+        )
+    mesh = mesh if mesh is not None else mesh_electrode(design)
+    cfg_over = dict(config_overrides or {})
+    timings: dict[str, float] = {}
+
+    if insertion == "reference":
+        ref = reference_insertion(model, design, model_path=model_path,
+                                  config=reference_config(design, **cfg_over) if cfg_over else None)
+        t1 = time.perf_counter()
+        traj, _ = patient_trajectory(ref, cochlea, inside_mm=design.length_mm,
+                                     wall_margin_mm=wall_margin_mm)
+        force_d, force = np.asarray(ref.depth_mm), np.asarray(ref.force_N)
+        timings["trajectory_s"] = time.perf_counter() - t1
+    else:
+        t1 = time.perf_counter()
+        lumen = scala_tympani_lumen(cochlea)
+        res: InsertionResult = simulate_insertion(lumen, reference_config(design, **cfg_over),
+                                                  depth_mm=depth_mm)
+        traj, traj_s = np.asarray(res.trajectory), np.asarray(res.trajectory_s)
+        force_d, force = np.asarray(res.depth_mm), np.asarray(res.force_N)
+        timings["simulation_s"] = time.perf_counter() - t1
+
+    lumen = scala_tympani_lumen(cochlea)
+    # recompute arc length along the (possibly repositioned) trajectory
+    traj_s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(traj, axis=0), axis=1))])
+    entry_s = _entry_arc(lumen, traj, traj_s)
+    depth = depth_mm
+    if depth is None and contacts_out is None:
+        # Full insertion: all but the last LEAD_OUTSIDE_MM of the carrier, which stands for
+        # the lead leaving through the round window (the volume model cuts it there).
+        depth = min(entry_s, design.length_mm - LEAD_OUTSIDE_MM)
+    axis = cochlea.modiolar_axis
+    t2 = time.perf_counter()
+    placement = place_array(
+        mesh.points, mesh.centreline, mesh.centreline_s, traj, entry_s=entry_s,
+        depth_mm=depth if contacts_out is None else None,
+        contacts_out=contacts_out if contacts_out else None,
+        contact_s=mesh.contact_s, orientation=orientation, modiolar_axis=axis,
+    )
+    timings["placement_s"] = time.perf_counter() - t2
+    measures = _measures(cochlea, mesh, placement)
+    timings["total_s"] = time.perf_counter() - t0
+    return ImplantedArray(
+        design=design, mesh=mesh, placement=placement, trajectory=traj, trajectory_s=traj_s,
+        entry_s=entry_s, insertion=insertion, force_depth_mm=force_d, force_N=force,
+        measures=measures["scalars"], area_change_pct=measures["area"],
+        metadata={"cimodel_version": __version__, "timings": timings,
+                  "synthetic": bool(cochlea.metadata.get("synthetic", False))},
+    )
+
+
+def _measures(cochlea: Cochlea, mesh: ElectrodeMesh, placement: Placement) -> dict[str, Any]:
+    axis = cochlea.modiolar_axis
+    rw = cochlea.round_window_centre
+    ac = area_change(mesh.points, placement.points, mesh.faces)
+    cm = contact_measures(placement, modiolar_axis=axis, round_window=rw)
+    # Penetration into the scala tympani wall, over the part of the array inside the round
+    # window (the part outside passes through the round-window opening by design).
+    s_vertex = np.clip(mesh.points[:, 2], 0.0, None)
+    inner = s_vertex < placement.depth_mm - 0.1
+    pen = 0.0
+    if inner.any():
+        d = signed_distance(placement.points[inner], cochlea.scala_tympani)
+        pen = float(max(0.0, d.max()))
+    inside = placement.contacts_inside
+    channels = mesh.contact_channel
+    ch_inside = sorted({int(c) for c, i in zip(channels, inside) if i})
+    scalars = {
+        "depth_mm": float(placement.depth_mm),
+        "angular_depth_deg": angular_insertion_depth(placement, modiolar_axis=axis, round_window=rw),
+        "contacts_inside": int(inside.sum()),
+        "contacts_outside": int((~inside).sum()),
+        "length_change_pct": length_change_percent(mesh.centreline, placement.centreline),
+        "area_change_pct_mean": float(ac.mean_percent),
+        "area_change_pct_std": float(ac.std_percent),
+        "max_penetration_mm": pen,
+        "channels_inside": ch_inside,
+        "channels_outside": sorted(set(int(c) for c in channels) - set(ch_inside)),
+        "contact_angle_deg": [float(a) for a in cm.angle_deg],
+        "contact_distance_to_axis_mm": [float(x) for x in cm.distance_to_axis_mm],
+    }
+    return {"scalars": scalars, "area": np.asarray(ac.per_triangle_percent)}

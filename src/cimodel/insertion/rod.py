@@ -1,0 +1,842 @@
+"""Quasi-static insertion of an electrode array, modelled as a discrete Kirchhoff rod.
+
+The array is pushed from a straight insertion guide through the entrance of a rigid
+:class:`~cimodel.insertion.lumen.SweptLumen`. Each depth increment is the minimisation of an
+incremental potential (bending + stretching + contact penalty + lagged friction
+dissipation) by Newton's method with a banded Hessian. This is the simulation of section
+2.2.1 of Mangado et al. (which used SOFA), restated as a quasi-static rod problem.
+
+References
+----------
+.. [1] N. Mangado et al., "Automatic model generation framework for computational
+   simulation of cochlear implantation", Ann. Biomed. Eng. 44 (2016).
+.. [2] M. Bergou et al., "Discrete elastic rods", ACM Trans. Graph. 27 (2008).
+.. [3] M. Li et al., "Incremental potential contact", ACM Trans. Graph. 39 (2020).
+.. [4] L. Dohr et al., friction of electrode arrays on tissue-like lining (2021),
+   μ = 0.24 ± 0.13 at 0.1 mm/s.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
+
+from .._validation import check_positive, check_range
+from ..errors import ConfigError, InsertionError
+from .lumen import SweptLumen
+
+__all__ = ["RodModel", "InsertionConfig", "InsertionResult", "simulate_insertion"]
+
+logger = logging.getLogger(__name__)
+
+StopReason = Literal["depth", "force_limit"]
+
+#: Half-bandwidth (in degrees of freedom) of the rod Hessian: bending couples nodes i-1..i+1.
+_BAND = 8
+#: Finite-difference step (mm) for the Hessian of the wall gap.
+_FD_STEP = 1e-6
+#: Largest node displacement (mm) of one Newton step.
+_MAX_NEWTON_STEP = 0.25
+
+
+@dataclass(frozen=True)
+class RodModel:
+    """The electrode array as an elastic rod of circular section.
+
+    Parameters
+    ----------
+    length_mm : float
+        Length of the array (mm). Default 28 (a FLEX28-like array).
+    base_radius_mm, tip_radius_mm : float
+        Radius at the proximal end and at the tip (mm), linear taper in between. Defaults
+        0.4 and 0.25 (Ø 0.8 → 0.5 mm, FLEX28-like). Ignored when ``radius_s_mm`` is given.
+    youngs_modulus_mpa : float
+        Young's modulus E (MPa). The default 470 MPa is the seed paper's value for its
+        simplified electrode. With the contact stiffness scaled by E (the default) the
+        problem is homogeneous in E: forces are proportional to E and the shape does not
+        depend on it. Silicone (E ≈ 1–3 MPa) gives forces of the order of the tens of mN
+        measured in insertions; 470 MPa gives several N.
+    poisson_ratio : float
+        Poisson ratio ν (default 0.4, as in the seed paper). Twist is neglected (exact for a
+        naturally straight isotropic rod with a free tip, whose twist decouples and stays
+        zero), so ν would only enter through the shear modulus G and has no effect here.
+    n_nodes : int, optional
+        Number of rod nodes; overrides ``node_spacing_mm``.
+    node_spacing_mm : float
+        Target node spacing (mm) when ``n_nodes`` is not given (default 0.2, about the rod
+        radius: stretching and bending are then of the same stiffness order).
+    radius_s_mm, radius_values_mm : tuple of float, optional
+        A radius profile: arc length from the tip (mm, increasing, from 0 to
+        ``length_mm``) and the radius there (mm), linearly interpolated.
+    """
+
+    length_mm: float = 28.0
+    base_radius_mm: float = 0.4
+    tip_radius_mm: float = 0.25
+    youngs_modulus_mpa: float = 470.0
+    poisson_ratio: float = 0.4
+    n_nodes: int | None = None
+    node_spacing_mm: float = 0.2
+    radius_s_mm: tuple[float, ...] | None = None
+    radius_values_mm: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        length = check_positive(self.length_mm, "length_mm", unit="mm")
+        check_positive(self.base_radius_mm, "base_radius_mm", unit="mm")
+        check_positive(self.tip_radius_mm, "tip_radius_mm", unit="mm")
+        check_positive(self.youngs_modulus_mpa, "youngs_modulus_mpa", unit="MPa")
+        check_range(self.poisson_ratio, "poisson_ratio", -1.0, 0.5)
+        spacing = check_positive(self.node_spacing_mm, "node_spacing_mm", unit="mm")
+        if self.n_nodes is not None:
+            if int(self.n_nodes) != self.n_nodes or self.n_nodes < 4:
+                raise ConfigError(f"n_nodes: expected an integer >= 4, got {self.n_nodes!r}")
+            object.__setattr__(self, "n_nodes", int(self.n_nodes))
+        elif length / spacing < 3:
+            raise ConfigError(
+                f"node_spacing_mm: expected at most length_mm / 3 = {length / 3:g} mm, got "
+                f"{self.node_spacing_mm!r}"
+            )
+        if (self.radius_s_mm is None) != (self.radius_values_mm is None):
+            raise ConfigError(
+                "radius_s_mm, radius_values_mm: expected both or neither, got only "
+                + ("radius_s_mm" if self.radius_values_mm is None else "radius_values_mm")
+            )
+        if self.radius_s_mm is not None:
+            s = np.asarray(self.radius_s_mm, dtype=np.float64).ravel()
+            r = np.asarray(self.radius_values_mm, dtype=np.float64).ravel()
+            if s.shape != r.shape or s.size < 2:
+                raise ConfigError(
+                    f"radius_values_mm: expected as many values as radius_s_mm (>= 2), got "
+                    f"{r.size} and {s.size}"
+                )
+            if not (np.all(np.isfinite(s)) and np.all(np.diff(s) > 0)):
+                raise ConfigError(f"radius_s_mm: expected increasing finite values, got {s}")
+            if abs(s[0]) > 1e-9 or abs(s[-1] - length) > 1e-9:
+                raise ConfigError(
+                    f"radius_s_mm: expected to run from 0 (tip) to length_mm = {length:g}, "
+                    f"got [{s[0]:g}, {s[-1]:g}]"
+                )
+            if not np.all(np.isfinite(r)) or np.any(r <= 0):
+                raise ConfigError(f"radius_values_mm: expected positive radii (mm), got {r}")
+            object.__setattr__(self, "radius_s_mm", tuple(float(v) for v in s))
+            object.__setattr__(self, "radius_values_mm", tuple(float(v) for v in r))
+
+    @property
+    def node_count(self) -> int:
+        """Number of rod nodes ``N``."""
+        if self.n_nodes is not None:
+            return self.n_nodes
+        return max(4, int(round(self.length_mm / self.node_spacing_mm)) + 1)
+
+    @property
+    def spacing_mm(self) -> float:
+        """Rest length ``h`` of an edge (mm)."""
+        return self.length_mm / (self.node_count - 1)
+
+    def radius_at(self, s_mm: np.ndarray) -> np.ndarray:
+        """Radius (mm) at arc lengths ``s_mm`` measured from the tip, same shape."""
+        s = np.asarray(s_mm, dtype=np.float64)
+        if self.radius_s_mm is not None:
+            return np.interp(s, self.radius_s_mm, self.radius_values_mm)
+        frac = np.clip(s / self.length_mm, 0.0, 1.0)
+        return self.tip_radius_mm + frac * (self.base_radius_mm - self.tip_radius_mm)
+
+    @property
+    def max_radius_mm(self) -> float:
+        """Largest radius of the array (mm)."""
+        s = np.linspace(0.0, self.length_mm, 4 * self.node_count)
+        return float(self.radius_at(s).max())
+
+    @property
+    def base_radius(self) -> float:
+        """Radius at the proximal end (mm), from the profile if one is given."""
+        return float(self.radius_at(np.array(self.length_mm)))
+
+
+@dataclass(frozen=True)
+class InsertionConfig:
+    """Parameters of the insertion simulation.
+
+    Parameters
+    ----------
+    rod : RodModel
+        The array (geometry and material).
+    friction : float
+        Coulomb friction coefficient μ between array and wall. Default 0.24 (Dohr 2021, at
+        0.1 mm/s; up to 0.59 at 1.5 mm/s).
+    depth_step_mm : float
+        Insertion depth increment per quasi-static step (mm). Default 0.1.
+    lag_iterations : int
+        Solves per step, with the friction normal forces and normals updated in between
+        (IPC-style lagging). Default 2. Lagging under-estimates friction by an amount
+        about proportional to the step: for a FLEX28-like array in a half-elliptic
+        cochlear spiral (μ = 0.24) the force at 28 mm is 4 % low with 0.1 mm and 2 lags,
+        21 % low with 0.2 mm and 1 lag (half the run time), against 0.05 mm and 3 lags.
+    activation_distance_mm : float
+        Distance δ from the wall at which the C²-smoothed contact penalty switches on (mm).
+        Keep well below the smallest clearance (the guide's, 0.05 mm by default).
+    contact_stiffness_n_per_mm : float, optional
+        Penalty stiffness kc (N/mm). Default ``2 · EA_base / h``, which scales with E so the
+        problem stays homogeneous in E. A node's surface reaches the wall only when it is
+        pressed with more than ``kc · δ / 4`` (12 N per node with the defaults at E = 470
+        MPa); a warning is logged if that happens.
+    contact_smoothing_mm : float
+        Width of the smooth minimum over the profile edges used for the contact distance
+        (mm); it makes contact with two walls at once (profile corners) differentiable.
+    stick_tolerance_mm : float
+        Slip ε below which friction is smoothed to sticking (mm).
+    guide_clearance_mm : float
+        Radial clearance of the insertion guide over the rod's largest (base) radius (mm),
+        used when the lumen carries no guide of its own.
+    guide_blend_mm : float
+        Length of the blend from guide to lumen (mm), used with ``guide_clearance_mm``.
+    max_depth_mm : float, optional
+        Depth at which the insertion stops (mm); default the array length.
+    force_limit_n : float, optional
+        Stop once the insertion force exceeds this (N); default no limit.
+    gradient_tolerance : float
+        Newton stops when the largest residual force is below this times ``EA_base`` (N).
+    max_newton_iterations : int
+        Newton iterations per solve before the step is subdivided.
+    max_step_halvings : int
+        How many times a failed depth increment is halved before giving up.
+    """
+
+    rod: RodModel = field(default_factory=RodModel)
+    friction: float = 0.24
+    depth_step_mm: float = 0.1
+    lag_iterations: int = 2
+    activation_distance_mm: float = 0.02
+    contact_stiffness_n_per_mm: float | None = None
+    contact_smoothing_mm: float = 0.005
+    stick_tolerance_mm: float = 1e-3
+    guide_clearance_mm: float = 0.05
+    guide_blend_mm: float = 0.5
+    max_depth_mm: float | None = None
+    force_limit_n: float | None = None
+    gradient_tolerance: float = 5e-9
+    max_newton_iterations: int = 200
+    max_step_halvings: int = 4
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.rod, RodModel):
+            raise ConfigError(f"rod: expected a RodModel, got {type(self.rod).__name__}")
+        check_range(self.friction, "friction", 0.0, 10.0)
+        check_positive(self.depth_step_mm, "depth_step_mm", unit="mm")
+        for name in ("lag_iterations", "max_newton_iterations"):
+            v = getattr(self, name)
+            if int(v) != v or v < 1:
+                raise ConfigError(f"{name}: expected an integer >= 1, got {v!r}")
+        if int(self.max_step_halvings) != self.max_step_halvings or self.max_step_halvings < 0:
+            raise ConfigError(
+                f"max_step_halvings: expected an integer >= 0, got {self.max_step_halvings!r}"
+            )
+        check_positive(self.activation_distance_mm, "activation_distance_mm", unit="mm")
+        if self.contact_stiffness_n_per_mm is not None:
+            check_positive(self.contact_stiffness_n_per_mm, "contact_stiffness_n_per_mm",
+                           unit="N/mm")
+        check_range(self.contact_smoothing_mm, "contact_smoothing_mm", 0.0, 1.0, unit="mm")
+        check_positive(self.stick_tolerance_mm, "stick_tolerance_mm", unit="mm")
+        check_positive(self.guide_clearance_mm, "guide_clearance_mm", unit="mm")
+        check_positive(self.guide_blend_mm, "guide_blend_mm", unit="mm")
+        if self.max_depth_mm is not None:
+            check_range(self.max_depth_mm, "max_depth_mm", 0.0, self.rod.length_mm, unit="mm")
+        if self.force_limit_n is not None:
+            check_positive(self.force_limit_n, "force_limit_n", unit="N")
+        check_positive(self.gradient_tolerance, "gradient_tolerance")
+
+
+@dataclass(frozen=True, repr=False, eq=False)
+class InsertionResult:
+    """Outcome of :func:`simulate_insertion`.
+
+    Attributes
+    ----------
+    trajectory : (N, 3) float64, mm
+        Final rod nodes, from the tip (first) to the proximal end.
+    trajectory_s : (N,) float64, mm
+        Arc length of each node from the tip (rest length).
+    radius_mm : (N,) float64
+        Rod radius at each node.
+    depth_mm : (k,) float64
+        Insertion depth (pushed length past the entrance) after each step.
+    force_N : (k,) float64
+        Axial force the pusher applies at the clamp after each step (N, > 0 pushing).
+    tip_path : (k, 3) float64, mm
+        Tip position after each step.
+    tip_arc_mm : (k,) float64
+        Centreline arc length of the lumen at the tip's section, after each step (mm;
+        negative while the tip is still in the guide).
+    max_gap_mm : (k,) float64
+        Largest ``gap(node) + radius(node)`` over the free nodes after each step (mm); < 0
+        means every node stands clear of the wall by more than its radius.
+    contact_nodes : (c,) int64
+        Indices into ``trajectory`` of the nodes in contact at the end (penalty active, or
+        friction carried over from the previous solve), in increasing order.
+    contact_points : (c, 3) float64, mm
+        Wall points closest to those nodes.
+    contact_forces_N : (c, 3) float64
+        Normal force of the wall on each of those nodes (N).
+    friction_forces_N : (c, 3) float64
+        Friction force of the wall on each of those nodes (N).
+    stopped_by : {"depth", "force_limit"}
+        Why the insertion stopped.
+    newton_iterations : (k,) int64
+        Newton iterations spent on each step.
+    step_time_s : (k,) float64
+        Wall-clock time of each step (s).
+    wall_time_s : float
+        Total wall-clock time (s).
+    cpu_time_s : float
+        Total processor time of this process (s); steadier than wall time on a busy machine.
+    guide_radius_mm : float
+        Inner radius of the insertion guide that was used (mm).
+    config : InsertionConfig
+        The configuration used.
+    """
+
+    trajectory: np.ndarray
+    trajectory_s: np.ndarray
+    radius_mm: np.ndarray
+    depth_mm: np.ndarray
+    force_N: np.ndarray
+    tip_path: np.ndarray
+    tip_arc_mm: np.ndarray
+    max_gap_mm: np.ndarray
+    contact_nodes: np.ndarray
+    contact_points: np.ndarray
+    contact_forces_N: np.ndarray
+    friction_forces_N: np.ndarray
+    stopped_by: StopReason
+    newton_iterations: np.ndarray
+    step_time_s: np.ndarray
+    wall_time_s: float
+    cpu_time_s: float
+    guide_radius_mm: float
+    config: InsertionConfig
+
+    def __post_init__(self) -> None:
+        n = len(self.trajectory)
+        k = len(self.depth_mm)
+        c = len(self.contact_nodes)
+        for name, arr, shape in (
+            ("trajectory", self.trajectory, (n, 3)),
+            ("trajectory_s", self.trajectory_s, (n,)),
+            ("radius_mm", self.radius_mm, (n,)),
+            ("force_N", self.force_N, (k,)),
+            ("tip_path", self.tip_path, (k, 3)),
+            ("tip_arc_mm", self.tip_arc_mm, (k,)),
+            ("max_gap_mm", self.max_gap_mm, (k,)),
+            ("newton_iterations", self.newton_iterations, (k,)),
+            ("step_time_s", self.step_time_s, (k,)),
+            ("contact_points", self.contact_points, (c, 3)),
+            ("contact_forces_N", self.contact_forces_N, (c, 3)),
+            ("friction_forces_N", self.friction_forces_N, (c, 3)),
+        ):
+            if np.shape(arr) != shape:
+                raise ConfigError(f"{name}: expected shape {shape}, got {np.shape(arr)}")
+            if isinstance(arr, np.ndarray):
+                arr.setflags(write=False)
+
+    def __repr__(self) -> str:
+        f_end = float(self.force_N[-1]) if len(self.force_N) else 0.0
+        d_end = float(self.depth_mm[-1]) if len(self.depth_mm) else 0.0
+        return (
+            f"InsertionResult(depth={d_end:.3f} mm, force={f_end * 1e3:.3f} mN, "
+            f"steps={len(self.depth_mm)}, contacts={len(self.contact_nodes)}, "
+            f"stopped_by={self.stopped_by!r}, wall_time={self.wall_time_s:.2f} s)"
+        )
+
+
+class _SolveFailed(Exception):
+    """Newton did not converge for one depth increment."""
+
+
+class _RodProblem:
+    """Energies, derivatives and the Newton solver of the discrete rod in a lumen."""
+
+    def __init__(self, lumen: SweptLumen, config: InsertionConfig) -> None:
+        rod = config.rod
+        self.lumen = lumen
+        self.cfg = config
+        self.n = n = rod.node_count
+        self.h = h = rod.spacing_mm
+        self.length = rod.length_mm
+        e_mod = rod.youngs_modulus_mpa
+        # Internal numbering: node 0 is the proximal (clamped) end, node n-1 the tip.
+        s_tip = rod.length_mm - h * np.arange(n)
+        s_tip[-1] = 0.0
+        self.s_tip = s_tip
+        self.radius = rod.radius_at(s_tip)
+        r_edge = rod.radius_at(0.5 * (s_tip[:-1] + s_tip[1:]))
+        self.k_stretch = e_mod * np.pi * r_edge**2 / h  # EA/h per edge
+        self.k_bend = e_mod * np.pi * self.radius[1:-1] ** 4 / 4.0 / h  # EI/h per inner node
+        ea_base = e_mod * np.pi * self.radius[0] ** 2
+        self.kc = (config.contact_stiffness_n_per_mm
+                   if config.contact_stiffness_n_per_mm is not None else 2.0 * ea_base / h)
+        self.delta = config.activation_distance_mm
+        self.smooth = config.contact_smoothing_mm
+        self.mu = config.friction
+        self.eps = config.stick_tolerance_mm
+        self.tol = config.gradient_tolerance * ea_base
+        self.axis = lumen.entrance_direction
+        self.entry = lumen.entrance
+        self.shift_min = 1e-8 * self.kc
+        self._build_band_index()
+
+    # ----------------------------------------------------------------- geometry
+    def clamp(self, depth: float) -> tuple[np.ndarray, np.ndarray]:
+        x0 = self.entry + (depth - self.length) * self.axis
+        return x0, x0 + self.h * self.axis
+
+    def straight(self, depth: float) -> np.ndarray:
+        return self.entry + (depth - self.length + self.h * np.arange(self.n))[:, None] \
+            * self.axis
+
+    def _build_band_index(self) -> None:
+        n = self.n
+        nf = n - 2
+        ndof = 3 * nf
+        src, dst = [], []
+        for i in range(2, n):
+            for k in range(3):
+                if i + k > n - 1:
+                    continue
+                for p in range(3):
+                    for q in range(3):
+                        if k == 0 and p > q:
+                            continue
+                        r = 3 * (i - 2) + p
+                        c = 3 * (i + k - 2) + q
+                        src.append(((i * 3 + k) * 3 + p) * 3 + q)
+                        dst.append((_BAND + r - c) * ndof + c)
+        self.band_src = np.array(src, dtype=np.intp)
+        self.band_dst = np.array(dst, dtype=np.intp)
+        self.ndof = ndof
+
+    # ----------------------------------------------------------------- energies
+    def internal(self, x: np.ndarray, grad: bool, hess: bool):
+        """Bending + stretching energy, gradient ``(n, 3)`` and Hessian blocks."""
+        n, h = self.n, self.h
+        e = np.diff(x, axis=0)
+        ell = np.sqrt(np.einsum("ij,ij->i", e, e))
+        t = e / ell[:, None]
+        ks, kb = self.k_stretch, self.k_bend
+        stretch = ell - h
+        ta, tb = t[:-1], t[1:]
+        c = np.einsum("ij,ij->i", ta, tb)
+        energy = 0.5 * float(np.dot(ks, stretch * stretch)) + float(np.dot(kb, 1.0 - c))
+        if not grad:
+            return energy, None, None
+        g = np.zeros((n, 3))
+        fs = (ks * stretch)[:, None] * t
+        g[:-1] -= fs
+        g[1:] += fs
+        la, lb = ell[:-1, None], ell[1:, None]
+        ga = (tb - c[:, None] * ta) / la
+        gb = (ta - c[:, None] * tb) / lb
+        kbc = kb[:, None]
+        g[:-2] += kbc * ga
+        g[1:-1] += kbc * (gb - ga)
+        g[2:] -= kbc * gb
+        if not hess:
+            return energy, g, None
+        blocks = np.zeros((n, 3, 3, 3))
+        eye = np.eye(3)
+        tt = t[:, :, None] * t[:, None, :]
+        hs = ks[:, None, None] * (tt + (stretch / ell)[:, None, None] * (eye - tt))
+        blocks[:-1, 0] += hs
+        blocks[:-1, 1] -= hs
+        blocks[1:, 0] += hs
+        ta_, tb_ = ta[:, :, None], tb[:, :, None]
+        ga_, gb_ = ga[:, :, None], gb[:, :, None]
+        la3, lb3 = la[:, :, None], lb[:, :, None]
+        cc = c[:, None, None]
+        paa = eye - tt[:-1]
+        pbb = eye - tt[1:]
+        haa = -(ta_ * ga_.transpose(0, 2, 1) + ga_ * ta_.transpose(0, 2, 1)) / la3 \
+            - cc * paa / la3**2
+        hbb = -(tb_ * gb_.transpose(0, 2, 1) + gb_ * tb_.transpose(0, 2, 1)) / lb3 \
+            - cc * pbb / lb3**2
+        hab = (pbb / lb3 - ta_ * gb_.transpose(0, 2, 1)) / la3
+        kb3 = kb[:, None, None]
+        kaa, kbb, kab = -kb3 * haa, -kb3 * hbb, -kb3 * hab
+        kba = kab.transpose(0, 2, 1)
+        blocks[:-2, 0] += kaa
+        blocks[:-2, 1] += kab - kaa
+        blocks[:-2, 2] -= kab
+        blocks[1:-1, 0] += kaa - kab - kba + kbb
+        blocks[1:-1, 1] += kab - kbb
+        blocks[2:, 0] += kbb
+        return energy, g, blocks
+
+    def penalty(self, gap: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """C²-smoothed penalty: energy, force magnitude f = dΦ/dg and df/dg per node."""
+        d, kc = self.delta, self.kc
+        gp = gap + d
+        band = (gap >= -d) & (gap <= d)
+        over = gap > d
+        phi = np.where(band, kc * gp**3 / (12 * d), 0.0)
+        phi = np.where(over, 0.5 * kc * gap**2 + kc * d * d / 6.0, phi)
+        f = np.where(band, kc * gp**2 / (4 * d), np.where(over, kc * gap, 0.0))
+        df = np.where(band, kc * gp / (2 * d), np.where(over, kc, 0.0))
+        return phi, f, df
+
+    def contact(self, x: np.ndarray, hint: np.ndarray, grad: bool, hess: bool):
+        """Contact energy of the free nodes, gradient, diagonal Hessian blocks, state."""
+        xf = x[2:]
+        rf = self.radius[2:]
+        sdf, sgrad, u = self.lumen._query(xf, hint, self.smooth, gradient=grad)
+        gap = sdf + rf
+        phi, f, df = self.penalty(gap)
+        energy = float(phi.sum())
+        if not grad:
+            return energy, None, None, (gap, sgrad, u, f)
+        g = np.zeros((self.n, 3))
+        g[2:] = f[:, None] * sgrad
+        if not hess:
+            return energy, g, None, (gap, sgrad, u, f)
+        hblk = np.zeros((self.n, 3, 3))
+        act = np.nonzero(f > 0)[0]
+        if act.size:
+            xa = xf[act]
+            pert = (xa[None, :, :] + _FD_STEP * np.eye(3)[:, None, :]).reshape(-1, 3)
+            _, pgrad, _ = self.lumen._query(pert, np.tile(u[act], 3), self.smooth,
+                                            gradient=True)
+            hg = (pgrad.reshape(3, act.size, 3) - sgrad[act][None]) / _FD_STEP
+            hg = np.transpose(hg, (1, 2, 0))  # [node, i, j] = d(grad_i)/dx_j
+            hg = 0.5 * (hg + hg.transpose(0, 2, 1))
+            ga = sgrad[act]
+            hblk[act + 2] = df[act, None, None] * ga[:, :, None] * ga[:, None, :] \
+                + f[act, None, None] * hg
+        return energy, g, hblk, (gap, sgrad, u, f)
+
+    def friction(self, x: np.ndarray, xprev: np.ndarray, lam: np.ndarray, nbar: np.ndarray,
+                 grad: bool, hess: bool):
+        """Lagged, smoothed friction dissipation (IPC), gradient, diagonal Hessian blocks."""
+        if self.mu == 0.0 or not np.any(lam > 0):
+            z = np.zeros((self.n, 3)) if grad else None
+            return 0.0, z, (np.zeros((self.n, 3, 3)) if hess else None)
+        dx = x - xprev
+        u = dx - np.einsum("ij,ij->i", dx, nbar)[:, None] * nbar
+        s = np.sqrt(np.einsum("ij,ij->i", u, u))
+        eps = self.eps
+        small = s < eps
+        f0 = np.where(small, -(s**3) / (3 * eps**2) + s**2 / eps + eps / 3.0, s)
+        w = self.mu * lam
+        energy = float(np.dot(w, f0))
+        if not grad:
+            return energy, None, None
+        f1s = np.where(small, -s / eps**2 + 2.0 / eps, 1.0 / np.where(small, 1.0, s))
+        g = (w * f1s)[:, None] * u
+        if not hess:
+            return energy, g, None
+        f2 = np.where(small, -2.0 * s / eps**2 + 2.0 / eps, 0.0)
+        uh = u / np.where(s > 1e-300, s, 1.0)[:, None]
+        proj = np.eye(3) - nbar[:, :, None] * nbar[:, None, :]
+        hblk = (w * f1s)[:, None, None] * proj \
+            + (w * (f2 - f1s))[:, None, None] * uh[:, :, None] * uh[:, None, :]
+        return energy, g, hblk
+
+    # ----------------------------------------------------------------- solver
+    def total(self, x, ctx, grad: bool, hess: bool):
+        ei, gi, bi = self.internal(x, grad, hess)
+        ec, gc, hc, state = self.contact(x, ctx["hint"], grad, hess)
+        ef, gf, hf = self.friction(x, ctx["xprev"], ctx["lam"], ctx["nbar"], grad, hess)
+        energy = ei + ec + ef
+        if not grad:
+            return energy, None, None, state
+        g = gi + gc + gf
+        blocks = None
+        if hess:
+            blocks = bi
+            blocks[:, 0] += hc + hf
+        return energy, g, blocks, state
+
+    def band(self, blocks: np.ndarray) -> np.ndarray:
+        ab = np.zeros((_BAND + 1) * self.ndof)
+        ab[self.band_dst] = blocks.ravel()[self.band_src]
+        return ab.reshape(_BAND + 1, self.ndof)
+
+    def solve(self, x: np.ndarray, ctx: dict) -> tuple[np.ndarray, int, tuple]:
+        """Minimise the incremental potential over the free nodes (Newton, banded LM)."""
+        shift = 0.0
+        x = x.copy()
+        for it in range(self.cfg.max_newton_iterations):
+            energy, g, blocks, state = self.total(x, ctx, grad=True, hess=True)
+            gfree = g[2:].ravel()
+            gmax = float(np.abs(gfree).max())
+            if gmax < self.tol:
+                return x, it, state
+            ab = self.band(blocks)
+            while True:
+                abs_ = ab.copy()
+                abs_[_BAND] += shift
+                try:
+                    cb = cholesky_banded(abs_, lower=False, check_finite=False)
+                    break
+                except LinAlgError:
+                    shift = self.shift_min if shift == 0.0 else 4.0 * shift
+                    if shift > 1e6 * self.kc:
+                        raise _SolveFailed("Hessian shift diverged") from None
+            dx = -cho_solve_banded((cb, False), gfree, check_finite=False)
+            step = dx.reshape(-1, 3)
+            smax = float(np.sqrt(np.einsum("ij,ij->i", step, step)).max())
+            if smax > _MAX_NEWTON_STEP:
+                step = step * (_MAX_NEWTON_STEP / smax)
+            slope = float(np.dot(gfree, step.ravel()))
+            if slope >= 0:  # not a descent direction: fall back to a damped gradient step
+                shift = max(4.0 * shift, self.shift_min)
+                continue
+            alpha = 1.0
+            roundoff = 1e-12 * (1.0 + abs(energy))
+            while True:
+                xt = x.copy()
+                xt[2:] += alpha * step
+                et, _, _, _ = self.total(xt, ctx, grad=False, hess=False)
+                if et <= energy + 1e-4 * alpha * slope or et <= energy + roundoff and \
+                        alpha * abs(slope) < roundoff:
+                    break
+                alpha *= 0.5
+                if alpha < 1e-10:
+                    raise _SolveFailed(f"line search failed (residual {gmax:.3g} N)")
+            x = xt
+            if alpha < 1.0:
+                shift = max(4.0 * shift, self.shift_min)
+            else:
+                shift = 0.25 * shift
+                if shift < self.shift_min:
+                    shift = 0.0
+        raise _SolveFailed(
+            f"no convergence in {self.cfg.max_newton_iterations} Newton iterations "
+            f"(residual {gmax:.3g} N, tolerance {self.tol:.3g} N)"
+        )
+
+    def insertion_force(self, x: np.ndarray) -> float:
+        _, g, _ = self.internal(x, grad=True, hess=False)
+        return float(self.axis @ (g[0] + g[1]))
+
+    def tangents(self, x: np.ndarray) -> np.ndarray:
+        t = np.empty_like(x)
+        t[1:-1] = x[2:] - x[:-2]
+        t[0] = x[1] - x[0]
+        t[-1] = x[-1] - x[-2]
+        return t / np.linalg.norm(t, axis=1, keepdims=True)
+
+
+def simulate_insertion(
+    lumen: SweptLumen, config: InsertionConfig | None = None, *, depth_mm: float | None = None
+) -> InsertionResult:
+    """Push the array from the insertion guide into the lumen, quasi-statically.
+
+    At depth ``d`` the two proximal nodes are clamped on the guide axis (through the
+    entrance centroid along ``t`` of the first section) so that a straight array would have
+    its tip ``d`` past the entrance; the tip is free. Each depth increment minimises
+
+    ``Π(X) = E_bend + E_stretch + E_contact + D_friction(X; X_prev, λ̄, n̄)``
+
+    over the free nodes, where ``E_bend = Σ (EI/h)(1 − t_{i−1}·t_i)``,
+    ``E_stretch = Σ (EA/2h)(|e_j| − h)²``, ``E_contact`` is a C²-smoothed penalty on
+    ``g_i = gap(x_i) + r_i`` that switches on at ``g = −δ``, and ``D`` is the smoothed
+    incremental friction dissipation with normal forces and normals lagged from the previous
+    solve (Li et al. 2020).
+
+    Parameters
+    ----------
+    lumen : SweptLumen
+        The rigid lumen. If it carries no guide, a guide of radius
+        ``largest rod radius (the base radius of a taper) + config.guide_clearance_mm`` is
+        attached.
+    config : InsertionConfig, optional
+        Rod and solver parameters (defaults: a FLEX28-like array, E = 470 MPa, μ = 0.24).
+    depth_mm : float, optional
+        Insertion depth to reach (mm); default ``config.max_depth_mm`` or the array length.
+
+    Returns
+    -------
+    InsertionResult
+        Final shape, force-depth curve and contact state.
+
+    Raises
+    ------
+    ConfigError
+        If an argument is invalid, or the guide is narrower than the array.
+    InsertionError
+        If the solver fails even with subdivided steps, or the tip reaches the far end of
+        the lumen before the requested depth.
+
+    Notes
+    -----
+    The insertion force is the axial internal force at the clamp,
+    ``F = a · (∂(E_s + E_b)/∂x_0 + ∂(E_s + E_b)/∂x_1)``, the force the pusher applies.
+    The lumen is rigid and gravity is ignored; with the default contact stiffness the
+    forces scale linearly with E.
+    """
+    cfg = InsertionConfig() if config is None else config
+    if not isinstance(lumen, SweptLumen):
+        raise ConfigError(f"lumen: expected a SweptLumen, got {type(lumen).__name__}")
+    if not isinstance(cfg, InsertionConfig):
+        raise ConfigError(f"config: expected an InsertionConfig, got {type(cfg).__name__}")
+    rod = cfg.rod
+    target = cfg.max_depth_mm if depth_mm is None else depth_mm
+    target = rod.length_mm if target is None else target
+    target = check_range(target, "depth_mm", 0.0, rod.length_mm, unit="mm")
+    if target <= 0.0:
+        raise ConfigError(f"depth_mm: expected a positive depth (mm), got {target!r}")
+    r_max = rod.max_radius_mm
+    if lumen.guide_radius_mm is None:
+        lumen = lumen.with_guide(r_max + cfg.guide_clearance_mm, blend_mm=cfg.guide_blend_mm)
+    if lumen.guide_radius_mm <= r_max + cfg.activation_distance_mm:
+        raise ConfigError(
+            f"lumen.guide_radius_mm: expected more than the array's largest radius plus the "
+            f"activation distance ({r_max + cfg.activation_distance_mm:g} mm), got "
+            f"{lumen.guide_radius_mm:g}"
+        )
+
+    prob = _RodProblem(lumen, cfg)
+    n = prob.n
+    t_start = time.perf_counter()
+    cpu_start = time.process_time()
+    x = prob.straight(0.0)
+    hint = np.zeros(n - 2)
+    lam = np.zeros(n)
+    nbar = np.zeros((n, 3))
+    nbar[:, 2] = 1.0
+    _, _, _, state = prob.total(x, {"hint": hint, "xprev": x, "lam": lam, "nbar": nbar},
+                                grad=True, hess=False)
+    if float(state[0].max()) > 0.0:
+        raise InsertionError(
+            "the straight array does not fit the insertion guide at depth 0 "
+            f"(max gap + radius {float(state[0].max()):.3g} mm)"
+        )
+    hint = state[2]
+    depths, forces, tips, tip_arcs, gaps, iters, times = [], [], [], [], [], [], []
+    stopped: StopReason = "depth"
+    depth = 0.0
+    fctx = {"xprev": x, "lam": lam, "nbar": nbar}
+    warned = False
+    n_sec = lumen.n_sections
+    logger.info("insertion: %d nodes, h = %.3f mm, target depth %.2f mm, E = %g MPa, "
+                "mu = %g", n, prob.h, target, rod.youngs_modulus_mpa, cfg.friction)
+    while depth < target - 1e-12:
+        t0 = time.perf_counter()
+        increment = min(cfg.depth_step_mm, target - depth)
+        total_iters = 0
+        for attempt in range(cfg.max_step_halvings + 1):
+            try:
+                x_new, hint_new, lam_new, nbar_new, state, fctx, its = _advance(
+                    prob, x, hint, lam, nbar, depth, increment, cfg.lag_iterations
+                )
+                total_iters += its
+                break
+            except _SolveFailed as exc:
+                if attempt == cfg.max_step_halvings:
+                    raise InsertionError(
+                        f"insertion solver failed at depth {depth + increment:.3f} mm after "
+                        f"{attempt} step halvings: {exc}; try a smaller depth_step_mm or a "
+                        "larger activation_distance_mm"
+                    ) from None
+                logger.debug("step at depth %.3f mm failed (%s); halving", depth, exc)
+                increment *= 0.5
+        depth += increment
+        x, hint, lam, nbar = x_new, hint_new, lam_new, nbar_new
+        gap_exact = lumen._query(x[2:], hint, 0.0, gradient=False)[0] + prob.radius[2:]
+        force = prob.insertion_force(x)
+        tip_u = lumen.locate(x[-1:], hint=hint[-1:])[0]
+        if tip_u > n_sec - 1:
+            raise InsertionError(
+                f"the tip reached the far end of the lumen (centreline length "
+                f"{lumen.length_mm:.2f} mm) at insertion depth {depth:.2f} mm"
+            )
+        depths.append(depth)
+        forces.append(force)
+        tips.append(x[-1].copy())
+        tip_arcs.append(float(lumen.arc_length_at(np.array([tip_u]))[0]))
+        gaps.append(float(gap_exact.max()))
+        iters.append(total_iters)
+        times.append(time.perf_counter() - t0)
+        logger.debug("depth %.3f mm: F = %.4g N, max gap %.4f mm, %d Newton iterations",
+                     depth, force, gaps[-1], total_iters)
+        if gaps[-1] > 0.0 and not warned:
+            warned = True
+            logger.warning(
+                "insertion: a node surface overlaps the wall by %.2g mm at depth %.2f mm "
+                "(contact force per node above kc*delta/4 = %.3g N); raise "
+                "contact_stiffness_n_per_mm to tighten", gaps[-1], depth,
+                prob.kc * prob.delta / 4.0,
+            )
+        if cfg.force_limit_n is not None and force > cfg.force_limit_n:
+            stopped = "force_limit"
+            break
+
+    gap, sgrad, _, f = state
+    # Nodes touching the wall now, or carrying friction lagged from the last solve.
+    in_contact = np.nonzero((f > 0) | (fctx["lam"][2:] > 0))[0]
+    nodes = in_contact + 2
+    gn = sgrad[in_contact]
+    gnorm = np.linalg.norm(gn, axis=1, keepdims=True)
+    nhat = gn / np.where(gnorm > 0, gnorm, 1.0)
+    sdf = gap[in_contact] - prob.radius[nodes]
+    wall = x[nodes] - sdf[:, None] * nhat
+    normal_force = -f[in_contact, None] * gn
+    _, fgrad, _ = prob.friction(x, fctx["xprev"], fctx["lam"], fctx["nbar"], grad=True,
+                                hess=False)
+    fric = -fgrad[nodes]
+    order = n - 1 - nodes  # tip-first numbering
+    perm = np.argsort(order)
+    wall_time = time.perf_counter() - t_start
+    logger.info("insertion finished at %.2f mm (%s): F = %.4g N, %d steps, %.2f s",
+                depth, stopped, forces[-1] if forces else 0.0, len(depths), wall_time)
+    return InsertionResult(
+        trajectory=x[::-1].copy(),
+        trajectory_s=prob.s_tip[::-1].copy(),
+        radius_mm=prob.radius[::-1].copy(),
+        depth_mm=np.asarray(depths),
+        force_N=np.asarray(forces),
+        tip_path=np.asarray(tips).reshape(-1, 3),
+        tip_arc_mm=np.asarray(tip_arcs),
+        max_gap_mm=np.asarray(gaps),
+        contact_nodes=order[perm].astype(np.int64),
+        contact_points=wall[perm].reshape(-1, 3),
+        contact_forces_N=normal_force[perm].reshape(-1, 3),
+        friction_forces_N=fric[perm].reshape(-1, 3),
+        stopped_by=stopped,
+        newton_iterations=np.asarray(iters, dtype=np.int64),
+        step_time_s=np.asarray(times),
+        wall_time_s=wall_time,
+        cpu_time_s=time.process_time() - cpu_start,
+        guide_radius_mm=float(lumen.guide_radius_mm),
+        config=cfg,
+    )
+
+
+def _advance(prob: _RodProblem, x: np.ndarray, hint: np.ndarray, lam: np.ndarray,
+             nbar: np.ndarray, depth: float, increment: float, lags: int):
+    """One depth increment: predictor, then ``lags`` solves with friction re-lagged.
+
+    Returns the new nodes, section hints, lagged normal forces and normals, the contact
+    state of the last solve, the friction context of the last solve and the Newton count.
+    """
+    xprev = x
+    xn = x + increment * prob.tangents(x)
+    xn[0], xn[1] = prob.clamp(depth + increment)
+    its = 0
+    state = None
+    ctx = None
+    for _ in range(lags):
+        ctx = {"hint": hint, "xprev": xprev, "lam": lam, "nbar": nbar}
+        xn, k, state = prob.solve(xn, ctx)
+        its += k
+        _, sgrad, u, f = state
+        lam = np.zeros(prob.n)
+        lam[2:] = f
+        gn = np.linalg.norm(sgrad, axis=1, keepdims=True)
+        nbar = np.zeros((prob.n, 3))
+        nbar[2:] = sgrad / np.where(gn > 0, gn, 1.0)
+        hint = u
+    return xn, hint, lam, nbar, state, ctx, its

@@ -1,0 +1,601 @@
+"""Volume meshing of the implanted-cochlea surface soup with gmsh (HXT).
+
+One conforming tetrahedral mesh with a label per body (Mangado et al. 2018, section 2.4:
+"the empty space inside the triangular mesh is filled in, creating new volumetric
+elements"; section 2.4.1: "a label is automatically created for each body of the final
+tetrahedral mesh").
+
+The route: every interface of the soup (:func:`~cimodel.volume.surfaces.build_surface_soup`)
+becomes one discrete gmsh surface, shared by the two bodies it separates, so the interfaces
+conform by construction. Each body is a geo volume bounded by surface loops of those
+discrete surfaces (one loop per shell; the first is the outer one). gmsh's HXT algorithm
+fills them, single-threaded (bit-reproducible), with the default optimiser on. The input
+triangles are kept as they are, so they set the element size near every surface; inside,
+the size grows towards ``bone_size`` (HXT grading, optionally a size field).
+
+Quality is checked against :class:`QualityThresholds`; if it is not met, the optimisers of
+``MeshingOptions.optimizers`` run in turn (gmsh ``Relocate3D``, the default tetrahedral
+optimiser, ``Netgen``) until it is, or :class:`~cimodel.errors.MeshingError` is raised.
+The quality measure used here is the edge-based shape measure
+:math:`6\\sqrt{2}\\,V / l_\\text{rms}^3` (1 for the regular tetrahedron, 0 when degenerate),
+computed in :func:`_tet_quality`.
+
+References
+----------
+.. [1] L. Mangado et al., "Automatic model generation framework for computational
+   simulation of cochlear implantation", Ann. Biomed. Eng. 46 (2018), section 2.4.
+.. [2] C. Marot, J. Pellerin, J.-F. Remacle, "One machine, one minute, three billion
+   tetrahedra", Int. J. Numer. Meth. Eng. 117 (2019) (HXT).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Callable, Mapping
+
+import numpy as np
+
+from .._validation import check_positive, check_range
+from ..errors import ConfigError, MeshingError
+from .mesh import LABEL_NAMES, TetMesh, tet_volumes
+from .surfaces import (
+    OUTSIDE,
+    IntersectionReport,
+    ModelSurfaces,
+    SoupOptions,
+    SurfaceSoup,
+    _gmsh_session,
+    build_surface_soup,
+)
+
+__all__ = [
+    "QualityThresholds",
+    "MeshingOptions",
+    "QualityStats",
+    "MeshReport",
+    "MeshResult",
+    "mesh_model",
+    "mesh_soup",
+    "QUALITY_MEASURE",
+]
+
+logger = logging.getLogger(__name__)
+
+#: Name of the tetrahedron quality measure used for the checks and the report.
+QUALITY_MEASURE = "6*sqrt(2)*V/l_rms^3"
+
+_OPTIMIZERS = ("Relocate3D", "", "Netgen", "HighOrder", "Laplace2D")
+
+
+def _tet_quality(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Shape quality :math:`6\\sqrt{2}\\,V / l_\\text{rms}^3` of every tetrahedron ``(m,)``.
+
+    ``V`` is the signed volume and ``l_rms`` the root mean square of the six edge lengths;
+    1 for the regular tetrahedron, 0 for a degenerate one, negative if inverted.
+    """
+    p = points[tets]
+    vol = tet_volumes(points, tets)
+    pairs = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
+    l2 = sum(((p[:, i] - p[:, j]) ** 2).sum(axis=1) for i, j in pairs) / 6.0
+    return 6.0 * np.sqrt(2.0) * vol / np.maximum(l2, 1e-300) ** 1.5
+
+
+@dataclass(frozen=True)
+class QualityThresholds:
+    """Minimum tetrahedron quality a mesh must reach (measure: :data:`QUALITY_MEASURE`).
+
+    Parameters
+    ----------
+    mean : float
+        Mean quality (default 0.8; the paper reports 0.8 +- 0.15 for its models).
+    min : float
+        Worst tetrahedron (default 0.1: no slivers).
+    p01 : float
+        1st percentile (default 0.4: at most 1 % of the tetrahedra below it).
+    """
+
+    mean: float = 0.8
+    min: float = 0.1
+    p01: float = 0.4
+
+    def __post_init__(self) -> None:
+        for name in ("mean", "min", "p01"):
+            check_range(getattr(self, name), name, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class MeshingOptions:
+    """Options of :func:`mesh_model` / :func:`mesh_soup`.
+
+    Parameters
+    ----------
+    soup : SoupOptions
+        Bone box (margin, far-bone size ``bone_size``, also the largest tetrahedron size),
+        round-window cut and checks.
+    grading : float, optional
+        If set, a size field ``h(x) = min(bone_size, near_size + grading * dist(x))`` with
+        ``dist`` the distance to the inner surfaces (every interface but the box). Default
+        None: HXT grades from the surface triangles by itself, which the tests show is
+        enough.
+    near_size : float, mm
+        Size at the inner surfaces for ``grading`` (default 0.15 mm).
+    contact_size : float, mm, optional
+        If set, the size within ``2 * contact_size`` of the contact surfaces is at most
+        this (a Threshold field). The contact triangles already bound the size there.
+    thresholds : QualityThresholds
+        Quality to reach.
+    optimizers : tuple of str
+        gmsh optimisers tried in turn until the thresholds are met (default
+        ``("Relocate3D", "", "Netgen")``; ``""`` is gmsh's default tetrahedral optimiser;
+        Netgen is the most effective and costs tens of seconds on a full model).
+    volume_tolerance : float
+        Largest accepted relative difference between the volume of a label's tetrahedra
+        and the volume enclosed by its surfaces (default 0.01).
+    quality : callable, optional
+        ``quality(points (n, 3), tets (m, 4)) -> (m,)`` tetrahedron quality used for the
+        thresholds and the report (default: :data:`QUALITY_MEASURE`). The thresholds'
+        defaults are the values the paper reports for its eq. 6 measure; the edge-based
+        default measure is stricter (see the notes of :func:`mesh_soup`).
+    """
+
+    soup: SoupOptions = field(default_factory=SoupOptions)
+    grading: float | None = None
+    near_size: float = 0.15
+    contact_size: float | None = None
+    thresholds: QualityThresholds = field(default_factory=QualityThresholds)
+    optimizers: tuple[str, ...] = ("Relocate3D", "", "Netgen")
+    volume_tolerance: float = 0.01
+    quality: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.soup, SoupOptions):
+            raise ConfigError(f"soup: expected SoupOptions, got {type(self.soup).__name__}")
+        if not isinstance(self.thresholds, QualityThresholds):
+            raise ConfigError(
+                f"thresholds: expected QualityThresholds, got {type(self.thresholds).__name__}"
+            )
+        if self.grading is not None:
+            check_positive(self.grading, "grading")
+        check_positive(self.near_size, "near_size", unit="mm")
+        if self.contact_size is not None:
+            check_positive(self.contact_size, "contact_size", unit="mm")
+        opts = tuple(self.optimizers)
+        unknown = [o for o in opts if o not in _OPTIMIZERS]
+        if unknown:
+            raise ConfigError(f"optimizers: expected names from {list(_OPTIMIZERS)}, got {unknown}")
+        object.__setattr__(self, "optimizers", opts)
+        check_range(self.volume_tolerance, "volume_tolerance", 0.0, 1.0)
+        if self.quality is not None and not callable(self.quality):
+            raise ConfigError(f"quality: expected a callable, got {type(self.quality).__name__}")
+
+    @property
+    def quality_function(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """The tetrahedron quality measure in use."""
+        return _tet_quality if self.quality is None else self.quality
+
+    @property
+    def quality_name(self) -> str:
+        """Name of the quality measure in use."""
+        if self.quality is None:
+            return QUALITY_MEASURE
+        return getattr(self.quality, "__qualname__", repr(self.quality))
+
+
+@dataclass(frozen=True)
+class QualityStats:
+    """Summary of tetrahedron qualities (measure: :data:`QUALITY_MEASURE`).
+
+    Attributes
+    ----------
+    n : int
+        Number of tetrahedra.
+    mean, std, min, p01 : float
+        Mean, standard deviation, minimum and 1st percentile.
+    """
+
+    n: int
+    mean: float
+    std: float
+    min: float
+    p01: float
+
+    @classmethod
+    def of(cls, q: np.ndarray) -> "QualityStats":
+        """Summarise qualities ``(m,)``."""
+        if len(q) == 0:
+            return cls(0, float("nan"), float("nan"), float("nan"), float("nan"))
+        return cls(
+            len(q), float(q.mean()), float(q.std()), float(q.min()), float(np.percentile(q, 1))
+        )
+
+    def meets(self, t: QualityThresholds) -> bool:
+        """Whether these statistics satisfy the thresholds."""
+        return self.mean >= t.mean and self.min >= t.min and self.p01 >= t.p01
+
+    def __str__(self) -> str:
+        return f"mean {self.mean:.3f}, min {self.min:.3f}, p01 {self.p01:.3f} (n = {self.n})"
+
+
+@dataclass(frozen=True)
+class MeshReport:
+    """What :func:`mesh_soup` measured.
+
+    Attributes
+    ----------
+    label_tets : Mapping[str, int]
+        Number of tetrahedra per label name.
+    label_volume : Mapping[str, float]
+        Volume (mm³) of each label's tetrahedra.
+    enclosed_volume : Mapping[str, float]
+        Volume (mm³) enclosed by each label's surfaces (signed patch volumes).
+    volume_error : Mapping[str, float]
+        ``|label_volume / enclosed_volume - 1|`` per label.
+    quality : QualityStats
+        All tetrahedra.
+    label_quality : Mapping[str, QualityStats]
+        Per label.
+    quality_measure : str
+        The measure used (:data:`QUALITY_MEASURE`).
+    optimizers_run : tuple of str
+        Extra optimisation passes that were needed (empty if the first mesh was good).
+    intersections : IntersectionReport or None
+        The pre-meshing intersection check of the soup.
+    removed_contacts, removed_channels : tuple of int
+        Contacts removed by the round-window cut, and channels left without a contact.
+    n_surface_triangles : int
+        Triangles of the soup.
+    timings : Mapping[str, float]
+        Wall-clock seconds per stage.
+    """
+
+    label_tets: Mapping[str, int]
+    label_volume: Mapping[str, float]
+    enclosed_volume: Mapping[str, float]
+    volume_error: Mapping[str, float]
+    quality: QualityStats
+    label_quality: Mapping[str, QualityStats]
+    quality_measure: str
+    optimizers_run: tuple[str, ...]
+    intersections: IntersectionReport | None
+    removed_contacts: tuple[int, ...]
+    removed_channels: tuple[int, ...]
+    n_surface_triangles: int
+    timings: Mapping[str, float]
+
+    def summary(self) -> str:
+        """A few lines for a log or a console."""
+        lines = [
+            f"{sum(self.label_tets.values())} tets, quality ({self.quality_measure}) "
+            f"{self.quality}, {self.timings.get('total', float('nan')):.1f} s",
+        ]
+        for name, n in self.label_tets.items():
+            lines.append(
+                f"  {name:<11} {n:>7} tets  {self.label_volume[name]:10.4f} mm3  "
+                f"err {100 * self.volume_error[name]:.3f} %  q {self.label_quality[name]}"
+            )
+        if self.removed_contacts:
+            lines.append(f"  removed contacts {list(self.removed_contacts)}")
+        return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class MeshResult:
+    """A labelled tetrahedral mesh, its report and the surface soup it was built from.
+
+    Attributes
+    ----------
+    mesh : TetMesh
+        Labels per :data:`~cimodel.volume.mesh.LABEL_NAMES`; only labels present are named.
+    report : MeshReport
+    soup : SurfaceSoup
+        The surfaces (interfaces) of the model; its triangles are faces of the mesh.
+    """
+
+    mesh: TetMesh
+    report: MeshReport
+    soup: SurfaceSoup
+
+
+# --------------------------------------------------------------------------------------
+def _shells(soup: SurfaceSoup, patches: dict, inst: int) -> list[list[int]]:
+    """Patch tags of every shell bounding body ``inst``, the outer shell first."""
+    mine = [tag for tag, (key, _) in patches.items() if inst in key]
+    verts = {tag: np.unique(soup.faces[patches[tag][1]]) for tag in mine}
+    parent = {t: t for t in mine}
+
+    def find(t: int) -> int:
+        while parent[t] != t:
+            parent[t] = parent[parent[t]]
+            t = parent[t]
+        return t
+
+    for i, a in enumerate(mine):
+        for b in mine[i + 1 :]:
+            if find(a) != find(b) and np.intersect1d(verts[a], verts[b]).size:
+                parent[find(b)] = find(a)
+    groups: dict[int, list[int]] = {}
+    for t in mine:
+        groups.setdefault(find(t), []).append(t)
+    vols = soup.face_signed_volumes()
+    shells = []
+    for tags in groups.values():
+        v = 0.0
+        for t in tags:
+            idx = patches[t][1]
+            v += (
+                vols[idx][soup.sides[idx, 0] == inst].sum()
+                - vols[idx][soup.sides[idx, 1] == inst].sum()
+            )
+        shells.append((v, sorted(tags)))
+    shells.sort(key=lambda s: -s[0])
+    if shells[0][0] <= 0 or any(v >= 0 for v, _ in shells[1:]):
+        raise MeshingError(
+            f"body {inst}: expected one outer shell and inward holes, got shell volumes "
+            f"{[round(v, 6) for v, _ in shells]}"
+        )
+    return [tags for _, tags in shells]
+
+
+def _read_tets(gmsh, volume_tags: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    node_tags, coord, _ = gmsh.model.mesh.getNodes()
+    node_tags = np.asarray(node_tags, dtype=np.int64)
+    order = np.argsort(node_tags)
+    node_tags = node_tags[order]
+    coord = np.asarray(coord, dtype=np.float64).reshape(-1, 3)[order]
+    lookup = np.full(int(node_tags.max()) + 1, -1, dtype=np.int64)
+    lookup[node_tags] = np.arange(len(node_tags))
+    tets, owner = [], []
+    for vt in volume_tags:
+        _, nt = gmsh.model.mesh.getElementsByType(4, vt)
+        t = lookup[np.asarray(nt, dtype=np.int64).reshape(-1, 4)]
+        tets.append(t)
+        owner.append(np.full(len(t), vt, dtype=np.int64))
+    tets_a = np.concatenate(tets) if tets else np.zeros((0, 4), np.int64)
+    owner_a = np.concatenate(owner) if owner else np.zeros(0, np.int64)
+    return coord, tets_a, owner_a
+
+
+def _set_size_fields(gmsh, opt: MeshingOptions, inner_tags: list[int], contact_tags: list[int]):
+    fields = []
+    f = gmsh.model.mesh.field
+    if opt.grading is not None:
+        dist = f.add("Distance")
+        f.setNumbers(dist, "SurfacesList", inner_tags)
+        ev = f.add("MathEval")
+        f.setString(
+            ev,
+            "F",
+            f"min({opt.soup.bone_size}, {opt.near_size} + {opt.grading} * F{dist})",
+        )
+        fields.append(ev)
+    if opt.contact_size is not None and contact_tags:
+        dist = f.add("Distance")
+        f.setNumbers(dist, "SurfacesList", contact_tags)
+        th = f.add("Threshold")
+        f.setNumber(th, "InField", dist)
+        f.setNumber(th, "SizeMin", opt.contact_size)
+        f.setNumber(th, "SizeMax", opt.soup.bone_size)
+        f.setNumber(th, "DistMin", 2.0 * opt.contact_size)
+        f.setNumber(th, "DistMax", 2.0 * opt.contact_size + opt.soup.bone_size)
+        fields.append(th)
+    if fields:
+        mn = f.add("Min")
+        f.setNumbers(mn, "FieldsList", fields)
+        f.setAsBackgroundMesh(mn)
+
+
+def mesh_soup(soup: SurfaceSoup, options: MeshingOptions | None = None) -> MeshResult:
+    """Fill a surface soup with labelled tetrahedra.
+
+    Parameters
+    ----------
+    soup : SurfaceSoup
+        From :func:`~cimodel.volume.surfaces.build_surface_soup`.
+    options : MeshingOptions, optional
+
+    Returns
+    -------
+    MeshResult
+
+    Raises
+    ------
+    MeshingError
+        If gmsh fails, a body gets no tetrahedra, a label's tetrahedra miss its enclosed
+        volume by more than ``volume_tolerance``, or the quality thresholds are not met
+        after every optimiser.
+
+    Notes
+    -----
+    The surface triangles are kept exactly (they are faces of the mesh), so interfaces
+    conform and every label fills the volume inside its surfaces. gmsh runs with one
+    thread: the same soup gives the same mesh, bit for bit.
+
+    Measured on the synthetic model of the tests (15 bodies, 46k surface triangles, about
+    400k tetrahedra, 2 cores): HXT with the default optimiser takes 2-4 s and gives
+    eq. 6 quality mean 0.83, min 0.36, p01 0.44, which the edge measure
+    :data:`QUALITY_MEASURE` rates mean 0.72, min 0.19, p01 0.35; ``Relocate3D`` (+3 s)
+    lifts that to 0.74 / 0.24 / 0.38; only ``Netgen`` (+20-50 s) reaches the mean of 0.8.
+    """
+    if not isinstance(soup, SurfaceSoup):
+        raise ConfigError(f"soup: expected a SurfaceSoup, got {type(soup).__name__}")
+    opt = MeshingOptions() if options is None else options
+    if not isinstance(opt, MeshingOptions):
+        raise ConfigError(f"options: expected MeshingOptions, got {type(opt).__name__}")
+    timings: dict[str, float] = {}
+    t_start = time.perf_counter()
+    raw = soup.patches()
+    # patch tag -> (key, face indices); faces oriented so the normal goes key[0] -> key[1]
+    patches = {i + 1: (key, idx) for i, (key, idx) in enumerate(sorted(raw.items()))}
+    instances = soup.instances
+    shells = {inst: _shells(soup, patches, inst) for inst in instances}
+    passes: list[str] = []
+    qfun = opt.quality_function
+    import gmsh as _gmsh_module
+
+    with _gmsh_session() as gmsh:
+        gmsh.model.add("cimodel_volume")
+        try:
+            t0 = time.perf_counter()
+            owned = np.zeros(len(soup.points), dtype=bool)
+            for tag, (key, idx) in patches.items():
+                f = soup.faces[idx].copy()
+                flip = soup.sides[idx, 0] != key[0]
+                f[flip] = f[flip][:, ::-1]
+                gmsh.model.addDiscreteEntity(2, tag)
+                nodes = np.unique(f)
+                new = nodes[~owned[nodes]]
+                owned[new] = True
+                if len(new):
+                    gmsh.model.mesh.addNodes(
+                        2, tag, (new + 1).tolist(), soup.points[new].ravel().tolist()
+                    )
+                gmsh.model.mesh.addElementsByType(tag, 2, [], (f + 1).ravel().tolist())
+            geo = gmsh.model.geo
+            for inst in instances:
+                loops = [geo.addSurfaceLoop(tags) for tags in shells[inst]]
+                geo.addVolume(loops, inst)
+            geo.synchronize()
+            gmsh.option.setNumber("Mesh.Algorithm3D", 10)
+            gmsh.option.setNumber("Mesh.Optimize", 1)
+            gmsh.option.setNumber("Mesh.MeshSizeMax", opt.soup.bone_size)
+            gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+            gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+            gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 1)
+            inner = [t for t, (key, _) in patches.items() if OUTSIDE not in key]
+            contacts = [t for t, (key, _) in patches.items() if key[0] >= 100]
+            _set_size_fields(gmsh, opt, inner, contacts)
+            timings["gmsh_build"] = time.perf_counter() - t0
+
+            t0 = time.perf_counter()
+            try:
+                gmsh.model.mesh.generate(3)
+            except Exception as exc:  # gmsh raises a bare Exception with its log line
+                raise MeshingError(f"gmsh volume meshing failed: {exc}") from exc
+            timings["generate"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            points, tets, owner = _read_tets(gmsh, instances)
+            stats = _stats(points, tets, qfun)
+            timings["read_check"] = time.perf_counter() - t0
+            logger.info("HXT mesh: %d tets, quality %s", len(tets), stats)
+            for method in opt.optimizers:
+                if stats.meets(opt.thresholds):
+                    break
+                t0 = time.perf_counter()
+                gmsh.model.mesh.optimize(method)
+                passes.append(method or "default")
+                points, tets, owner = _read_tets(gmsh, instances)
+                stats = _stats(points, tets, qfun)
+                timings[f"optimize_{method or 'default'}"] = time.perf_counter() - t0
+                logger.info("after optimize(%r): quality %s", method, stats)
+        finally:
+            gmsh.model.remove()
+    gmsh_version = getattr(_gmsh_module, "__version__", "?")
+
+    t0 = time.perf_counter()
+    # positive orientation (TetMesh convention)
+    vol = tet_volumes(points, tets)
+    neg = vol < 0
+    tets[neg] = tets[neg][:, [0, 2, 1, 3]]
+    used = np.zeros(len(points), dtype=bool)
+    used[tets.ravel()] = True
+    remap = np.cumsum(used) - 1
+    points, tets = points[used], remap[tets]
+    labels = (
+        np.asarray([soup.body_label[int(i)] for i in owner], dtype=np.int32)
+        if len(owner)
+        else np.zeros(0, np.int32)
+    )
+    empty = [inst for inst in instances if not np.any(owner == inst)]
+    if empty:
+        raise MeshingError(f"gmsh produced no tetrahedra for bodies {empty}")
+    q = qfun(points, tets)
+    present = sorted(set(labels.tolist()))
+    mesh = TetMesh(points, tets, labels, {k: LABEL_NAMES[k] for k in present})
+    vols = mesh.volumes
+    enclosed = soup.label_volumes()
+    label_tets, label_volume, enclosed_volume, volume_error, label_quality = {}, {}, {}, {}, {}
+    for lab in present:
+        name = LABEL_NAMES[lab]
+        sel = mesh.labels == lab
+        label_tets[name] = int(sel.sum())
+        label_volume[name] = float(vols[sel].sum())
+        enclosed_volume[name] = float(enclosed[lab])
+        volume_error[name] = abs(label_volume[name] / enclosed_volume[name] - 1.0)
+        label_quality[name] = QualityStats.of(q[sel])
+    timings["finish"] = time.perf_counter() - t0
+    timings["total"] = (
+        time.perf_counter() - t_start + sum(v for k, v in soup.timings.items() if k == "total")
+    )
+    report = MeshReport(
+        label_tets=MappingProxyType(label_tets),
+        label_volume=MappingProxyType(label_volume),
+        enclosed_volume=MappingProxyType(enclosed_volume),
+        volume_error=MappingProxyType(volume_error),
+        quality=QualityStats.of(q),
+        label_quality=MappingProxyType(label_quality),
+        quality_measure=opt.quality_name,
+        optimizers_run=tuple(passes),
+        intersections=soup.intersections,
+        removed_contacts=soup.removed_contacts,
+        removed_channels=soup.removed_channels,
+        n_surface_triangles=len(soup.faces),
+        timings=MappingProxyType({**{f"soup_{k}": v for k, v in soup.timings.items()}, **timings}),
+    )
+    bad_vol = {k: round(100 * v, 3) for k, v in volume_error.items() if v > opt.volume_tolerance}
+    if bad_vol:
+        raise MeshingError(
+            f"label volumes (tets vs. enclosed by the surfaces) differ by more than "
+            f"{100 * opt.volume_tolerance} %: {bad_vol} % (a region was assigned wrongly)"
+        )
+    if not report.quality.meets(opt.thresholds):
+        t = opt.thresholds
+        raise MeshingError(
+            f"tetrahedron quality ({opt.quality_name}) {report.quality} misses the thresholds "
+            f"mean >= {t.mean}, min >= {t.min}, p01 >= {t.p01} after the optimisers "
+            f"{list(passes)}; refine or remesh the input surfaces (the surface triangles are "
+            "kept, so their quality bounds the tetrahedra at the surfaces)"
+        )
+    logger.info("volume mesh (gmsh %s): %s", gmsh_version, report.summary())
+    return MeshResult(mesh=mesh, report=report, soup=soup)
+
+
+def _stats(points: np.ndarray, tets: np.ndarray, qfun) -> QualityStats:
+    # orientation is not fixed yet: an inverted gmsh tetrahedron only has an odd node order
+    vol = tet_volumes(points, tets)
+    t = tets.copy()
+    t[vol < 0] = t[vol < 0][:, [0, 2, 1, 3]]
+    return QualityStats.of(np.asarray(qfun(points, t)))
+
+
+def mesh_model(model: ModelSurfaces, options: MeshingOptions | None = None) -> MeshResult:
+    """Build the labelled tetrahedral mesh of an implanted cochlea.
+
+    :func:`~cimodel.volume.surfaces.build_surface_soup` (round-window cut, caps, bone box,
+    checks) followed by :func:`mesh_soup`.
+
+    Parameters
+    ----------
+    model : ModelSurfaces
+        Cochlea (with its ``"round_window"`` region) and the placed electrode array.
+    options : MeshingOptions, optional
+
+    Returns
+    -------
+    MeshResult
+        ``result.mesh`` has labels bone (1), cochlea (2), silicone (3) and
+        ``contact_<channel>`` (``3 + channel``) for every channel with a contact left;
+        ``result.report.removed_contacts`` lists the contacts removed by the cut.
+
+    Raises
+    ------
+    MeshingError
+        See :func:`~cimodel.volume.surfaces.build_surface_soup` and :func:`mesh_soup`.
+    """
+    opt = MeshingOptions() if options is None else options
+    if not isinstance(opt, MeshingOptions):
+        raise ConfigError(f"options: expected MeshingOptions, got {type(opt).__name__}")
+    soup = build_surface_soup(model, opt.soup)
+    return mesh_soup(soup, opt)

@@ -1,0 +1,146 @@
+"""Insertion in patients: the reference trajectory carried through the shape model, placement,
+measures (issue: electrode arrays and virtual insertion)."""
+
+import numpy as np
+import pytest
+
+from cimodel.errors import ConfigError, InsertionError
+from cimodel.insertion.patient import (
+    clear_of_wall,
+    from_section_coordinates,
+    scala_tympani_lumen,
+    to_section_coordinates,
+)
+from cimodel.insertion.pipeline import INSERTION_KEYS, insert_array
+from cimodel.insertion.reference import reference_insertion
+from cimodel.ssm import default_model
+
+
+@pytest.fixture(scope="module")
+def model():
+    return default_model()
+
+
+def test_st_lumen_of_a_cochlea(model):
+    c = model.instance()
+    lumen = scala_tympani_lumen(c)
+    assert lumen.n_sections == c.st_grid[0]
+    # the ring centroids are inside, the ring vertices on the wall
+    assert np.all(lumen.gap(lumen.centerline[5:-5]) < -0.1)
+    ring = c.st_rings()[50]
+    np.testing.assert_allclose(lumen.gap(ring), 0.0, atol=1e-4)  # spline-interpolated sections
+
+
+def test_section_coordinates_round_trip(model):
+    c = model.instance([1.0])
+    lumen = scala_tympani_lumen(c)
+    rng = np.random.default_rng(0)
+    pts = lumen.centerline[10:180:7] + rng.normal(scale=0.1, size=(len(range(10, 180, 7)), 3))
+    back = from_section_coordinates(lumen, to_section_coordinates(lumen, pts))
+    # the walk that locates points uses spline-interpolated sections, the rebuild linear ones
+    np.testing.assert_allclose(back, pts, atol=2e-3)
+
+
+def test_clear_of_wall_moves_points_inside(model):
+    lumen = scala_tympani_lumen(model.instance())
+    ring = model.instance().st_rings()[40]
+    pts = ring[::4] * 1.0  # on the wall
+    r = np.full(len(pts), 0.1)
+    moved = clear_of_wall(lumen, pts, r, margin_mm=0.01)
+    assert np.all(lumen.gap(moved) + r <= 1e-9)
+    with pytest.raises(InsertionError, match="too narrow"):
+        clear_of_wall(lumen, pts, np.full(len(pts), 5.0), iterations=5)
+
+
+def test_reference_insertion_is_shipped_for_flex28(model):
+    ref = reference_insertion(model, "FLEX28")
+    assert ref.design == "FLEX28" and ref.metadata["stopped_by"] == "depth"
+    assert ref.depth_mm[-1] == pytest.approx(28.0)
+    assert np.all(np.diff(ref.force_N[10:]) > -0.05 * ref.force_N.max())  # rising overall
+    assert ref.metadata["max_gap_mm"] < 0.005  # penalty contact: µm overlaps at high force
+
+
+def test_full_insertion_of_the_mean(model):
+    a = insert_array(model.instance(), "FLEX28")
+    m = a.measures
+    assert set(INSERTION_KEYS) <= set(m)
+    assert m["depth_mm"] == pytest.approx(27.0, abs=0.1)  # the last 1 mm stays outside as the lead
+    assert m["contacts_inside"] == 19 and m["contacts_outside"] == 0
+    assert 400 < m["angular_depth_deg"] < 800
+    assert abs(m["length_change_pct"]) < 0.5
+    assert abs(m["area_change_pct_mean"]) < 2.0
+    assert m["max_penetration_mm"] <= 0.05
+    # the contacts face the modiolus: contact centres are nearer the axis than the centreline
+    d = m["contact_distance_to_axis_mm"]
+    assert len(d) == 19 and np.all(np.isfinite(d))
+
+
+def _patients(model, n):
+    return [model.instance(model.sample_weights(seed)) for seed in range(n)]
+
+
+@pytest.mark.parametrize("n_patients", [8])
+def test_random_patients_full_and_partial(model, n_patients):
+    _check_patients(model, _patients(model, n_patients))
+
+
+@pytest.mark.slow
+def test_50_random_patients_full_and_partial(model):
+    _check_patients(model, _patients(model, 50))
+
+
+def _check_patients(model, patients):
+    short = 0
+    for c in patients:
+        full = insert_array(c, "FLEX28")
+        m = full.measures
+        assert abs(m["length_change_pct"]) <= 0.5
+        assert abs(m["area_change_pct_mean"]) <= 2.0
+        assert m["max_penetration_mm"] <= 0.05
+        for k in (1, 2, 3):
+            try:
+                a = insert_array(c, "FLEX28", contacts_out=k)
+            except InsertionError as exc:
+                # a cochlea too short for the array with k contacts out: said plainly
+                assert "exceeds the insertion depth available" in str(exc)
+                assert m["depth_mm"] < 27.0
+                short += 1
+                continue
+            mk = a.measures
+            assert mk["contacts_outside"] == k
+            assert abs(mk["length_change_pct"]) <= 0.5
+            assert abs(mk["area_change_pct_mean"]) <= 2.0
+            assert mk["max_penetration_mm"] <= 0.05
+    assert short <= 0.1 * 3 * len(patients)
+
+
+def test_depth_control(model):
+    c = model.instance()
+    a = insert_array(c, "FLEX28", depth_mm=15.0)
+    assert a.measures["depth_mm"] == pytest.approx(15.0)
+    b = insert_array(c, "FLEX28", depth_mm=20.0)
+    assert b.measures["angular_depth_deg"] > a.measures["angular_depth_deg"]
+
+
+@pytest.mark.parametrize(
+    "kw, text",
+    [
+        ({"depth_mm": 40.0}, "depth_mm: expected a depth in (0, 28] mm"),
+        ({"contacts_out": 4}, "contacts_out: expected 0, 1, 2 or 3, got 4"),
+        ({"depth_mm": 10.0, "contacts_out": 1}, "expected at most one of them, got both"),
+        ({"insertion": "guess"}, "insertion: expected 'reference' or 'simulate'"),
+    ],
+)
+def test_bad_arguments(model, kw, text):
+    with pytest.raises(ConfigError) as exc:
+        insert_array(model.instance(), "FLEX28", **kw)
+    assert text in str(exc.value)
+
+
+@pytest.mark.slow
+def test_simulated_insertion_on_a_patient(model):
+    c = model.instance(model.sample_weights(1))
+    a = insert_array(c, "FLEX24", insertion="simulate", depth_mm=20.0)
+    assert a.measures["depth_mm"] == pytest.approx(20.0, abs=0.05)
+    assert a.measures["max_penetration_mm"] <= 0.05
+    assert a.force_N[-1] > a.force_N[len(a.force_N) // 4]

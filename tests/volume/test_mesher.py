@@ -1,0 +1,434 @@
+"""Tests of the surface soup (round-window cut, caps, checks) and the gmsh volume mesher.
+
+Geometry: the synthetic implanted cochlea of ``_synthetic.py`` (spiral tube, carrier with 12
+ring contacts leaving through the round window, bone box), at realistic sizes.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gmsh")
+pytest.importorskip("scipy")
+
+from cimodel.errors import ConfigError, MeshingError  # noqa: E402
+from cimodel.geometry.surface import TriSurface  # noqa: E402
+from cimodel.volume.mesh import LABEL_NAMES  # noqa: E402
+from cimodel.volume.mesher import (  # noqa: E402
+    QUALITY_MEASURE,
+    MeshingOptions,
+    QualityThresholds,
+    mesh_model,
+    mesh_soup,
+)
+from cimodel.volume.surfaces import (  # noqa: E402
+    BONE,
+    COCHLEA,
+    SILICONE,
+    ElectrodeSurface,
+    ModelSurfaces,
+    SoupOptions,
+    build_surface_soup,
+    find_intersections,
+    remesh_surface,
+    triangle_quality,
+)
+
+try:  # tests/volume may or may not be a package
+    from ._synthetic import N_CARRIER, implanted_cochlea
+except ImportError:
+    from _synthetic import N_CARRIER, implanted_cochlea
+
+
+def eq6_quality(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Q_tet = 3^(7/4) V / (sum A_i^2)^(3/4), eq. 6 of Mangado et al. (2018).
+
+    The default thresholds (mean 0.8, min 0.1, p01 0.4) are values of this measure; the
+    library's stand-in default measure (edge rms) is stricter and is tested separately.
+    """
+    p = points[tets]
+    a, b, c, d = p[:, 0], p[:, 1], p[:, 2], p[:, 3]
+    vol = np.einsum("ij,ij->i", b - a, np.cross(c - a, d - a)) / 6.0
+    a2 = sum(
+        0.25 * (np.cross(y - x, z - x) ** 2).sum(axis=1)
+        for x, y, z in ((a, b, c), (a, b, d), (a, c, d), (b, c, d))
+    )
+    return 3.0**1.75 * vol / a2**0.75
+
+
+FAST = MeshingOptions(quality=eq6_quality)
+
+
+# --------------------------------------------------------------------------------------
+# fixtures: one full and one partial insertion, meshed once per module
+# --------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def full_case():
+    return implanted_cochlea()
+
+
+@pytest.fixture(scope="module")
+def full_result(full_case):
+    return mesh_model(full_case.surfaces, FAST)
+
+
+@pytest.fixture(scope="module")
+def partial_case():
+    # pulled out 3.8 mm: bands 11 and 12 lie 0.7-2.8 mm outside, band 10 0.8 mm inside
+    return implanted_cochlea(retraction=3.8)
+
+
+@pytest.fixture(scope="module")
+def partial_result(partial_case):
+    return mesh_model(partial_case.surfaces, FAST)
+
+
+def _boundary_faces(tets: np.ndarray) -> tuple[np.ndarray, int]:
+    """Faces used by one tetrahedron only, and the largest use count of any face."""
+    f = np.sort(tets[:, [0, 1, 2, 0, 1, 3, 0, 2, 3, 1, 2, 3]].reshape(-1, 3), axis=1)
+    uniq, counts = np.unique(f, axis=0, return_counts=True)
+    return uniq[counts == 1], int(counts.max())
+
+
+def _electrode_volume(el: ElectrodeSurface) -> float:
+    """Volume enclosed by the outer array surface (all bodies but 'outside')."""
+    a, b, c = (el.points[el.faces[:, i]] for i in range(3))
+    v = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    return float(v[el.face_bodies[:, 1] == 0].sum() - v[el.face_bodies[:, 0] == 0].sum())
+
+
+# --------------------------------------------------------------------------------------
+# full insertion
+# --------------------------------------------------------------------------------------
+def test_full_insertion_has_all_15_labels(full_result):
+    mesh, report = full_result.mesh, full_result.report
+    assert sorted(set(mesh.labels.tolist())) == list(range(1, 16))
+    assert dict(mesh.label_names) == dict(LABEL_NAMES)
+    assert report.removed_contacts == () and report.removed_channels == ()
+    assert all(n > 500 for n in report.label_tets.values())
+    assert sum(report.label_tets.values()) == len(mesh.tets)
+
+
+def test_label_volumes_fill_their_surfaces(full_case, full_result):
+    mesh, report, soup = full_result.mesh, full_result.report, full_result.soup
+    vols = mesh.volumes
+    assert np.all(vols > 0)
+    tet_volume = np.bincount(mesh.labels, weights=vols)
+    enclosed = soup.label_volumes()
+    for lab, name in LABEL_NAMES.items():
+        assert tet_volume[lab] == pytest.approx(enclosed[lab], rel=0.01), name
+        assert report.volume_error[name] < 0.01
+    # box: the tets fill the box exactly
+    lo, hi = soup.points.min(axis=0), soup.points.max(axis=0)
+    assert vols.sum() == pytest.approx(np.prod(hi - lo), rel=1e-9)
+    # the lumen (fluid + array inside it) keeps the volume of the input cochlea
+    inside = tet_volume[2:16].sum()
+    assert inside == pytest.approx(full_case.surfaces.cochlea.volume, rel=1e-9)
+
+
+def test_contact_volumes_match_the_ring_bands(full_result):
+    # band k: 24-gon ring of radius r (carrier radius at its middle), thickness 0.06, 0.3 long
+    factor = N_CARRIER / (2 * np.pi) * np.sin(2 * np.pi / N_CARRIER)
+    mesh = full_result.mesh
+    tet_volume = np.bincount(mesh.labels, weights=mesh.volumes)
+    for k in range(1, 13):
+        u = 2.0 + (k - 1) * 1.8 + 0.15  # distance of the band middle from the tip
+        r = 0.25 + 0.15 * u / 24.0
+        expected = factor * np.pi * (r**2 - (r - 0.06) ** 2) * 0.3
+        assert tet_volume[3 + k] == pytest.approx(expected, rel=0.01)
+
+
+def test_quality_thresholds_met(full_result):
+    mesh, report = full_result.mesh, full_result.report
+    q = eq6_quality(mesh.points, mesh.tets)
+    assert q.mean() >= 0.8 and q.min() >= 0.1 and np.percentile(q, 1) >= 0.4
+    assert report.quality.meets(QualityThresholds())
+    assert report.quality.mean == pytest.approx(q.mean())
+    assert report.quality.min == pytest.approx(q.min())
+    for name, stats in report.label_quality.items():
+        assert stats.min >= 0.1, name
+
+
+def test_interfaces_conform(full_result):
+    mesh, soup = full_result.mesh, full_result.soup
+    boundary, max_use = _boundary_faces(mesh.tets)
+    assert max_use == 2  # no face shared by three tetrahedra
+    n_box = int(np.sum(soup.sides[:, 1] == 0))
+    assert len(boundary) == n_box  # no crack: only the box is a boundary
+
+    # every soup triangle is a face of the mesh (surfaces are kept exactly)
+    def keys(f):
+        f = np.sort(f, axis=1).astype(np.int64)
+        return (f[:, 0] << 42) | (f[:, 1] << 21) | f[:, 2]
+
+    tet_faces = keys(mesh.tets[:, [0, 1, 2, 0, 1, 3, 0, 2, 3, 1, 2, 3]].reshape(-1, 3))
+    index = {tuple(p): i for i, p in enumerate(mesh.points.tolist())}
+    to_mesh = np.array([index[tuple(p)] for p in soup.points.tolist()])
+    assert np.all(np.isin(keys(to_mesh[soup.faces]), tet_faces))
+
+
+def test_report_is_complete(full_result):
+    report = full_result.report
+    assert report.quality_measure == "eq6_quality"
+    assert report.intersections is not None and report.intersections.ok
+    assert report.intersections.n_candidates > 1000
+    for key in ("soup_cut", "soup_intersection_check", "generate", "total"):
+        assert report.timings[key] >= 0
+    assert set(report.label_volume) == set(LABEL_NAMES.values())
+    assert "contact_12" in report.summary()
+
+
+def test_same_input_gives_identical_mesh(full_case, full_result):
+    again = mesh_model(full_case.surfaces, FAST)
+    np.testing.assert_array_equal(again.mesh.points, full_result.mesh.points)
+    np.testing.assert_array_equal(again.mesh.tets, full_result.mesh.tets)
+    np.testing.assert_array_equal(again.mesh.labels, full_result.mesh.labels)
+
+
+# --------------------------------------------------------------------------------------
+# partial insertion
+# --------------------------------------------------------------------------------------
+def test_partial_insertion_removes_the_basal_channels(partial_case, partial_result, caplog):
+    assert np.all(partial_case.band_depth[10:] < 0)  # the two basal bands are outside
+    assert np.all(partial_case.band_depth[:10] > 0.5)
+    mesh, report = partial_result.mesh, partial_result.report
+    assert report.removed_contacts == (11, 12)
+    assert report.removed_channels == (11, 12)
+    assert sorted(set(mesh.labels.tolist())) == list(range(1, 14))
+    assert "contact_11" not in mesh.label_names.values()
+    enclosed = partial_result.soup.label_volumes()
+    tet_volume = np.bincount(mesh.labels, weights=mesh.volumes)
+    for lab in range(1, 14):
+        assert tet_volume[lab] == pytest.approx(enclosed[lab], rel=0.01)
+    assert report.quality.meets(QualityThresholds())
+
+
+def test_removed_contacts_are_logged(partial_case, caplog):
+    with caplog.at_level(logging.WARNING, logger="cimodel.volume.surfaces"):
+        build_surface_soup(partial_case.surfaces, SoupOptions(check_intersections=False))
+    assert any("removed contacts [11, 12]" in r.getMessage() for r in caplog.records)
+
+
+# --------------------------------------------------------------------------------------
+# the soup: cut, caps, conformity
+# --------------------------------------------------------------------------------------
+def test_cut_removes_only_the_extra_cochlear_part(full_case, full_result):
+    soup = full_result.soup
+    el = full_case.surfaces.electrode
+    kept = sum(v for k, v in soup.label_volumes().items() if k >= SILICONE)
+    # removed: the straight 2 mm outside the round window, a 24-gon prism of radius
+    # 0.394 -> 0.4 mm (the tilted cut removes exactly the prism volume up to the plane)
+    factor = N_CARRIER / (2 * np.pi) * np.sin(2 * np.pi / N_CARRIER)
+    r_mid = 0.25 + 0.15 * (23.1 + 0.45) / 24.0  # mean radius over the outer 2 mm (capped)
+    removed = factor * np.pi * r_mid**2 * 2.0
+    assert kept == pytest.approx(_electrode_volume(el) - removed, rel=0.01)
+    # nothing of the array is left beyond the round-window plane near the window, but the
+    # apical half-turn beyond the same (infinite) plane is kept: the cut is bounded
+    d = (soup.points - full_case.rw_point) @ full_case.rw_normal
+    array_nodes = np.unique(soup.faces[np.isin(soup.sides[:, 0], [SILICONE, *range(100, 113)])])
+    rel = soup.points[array_nodes] - full_case.rw_point
+    lateral = np.linalg.norm(rel - d[array_nodes, None] * full_case.rw_normal, axis=1)
+    window = lateral < 1.0  # the cylinder through the round window (ring radius 0.8 mm)
+    assert d[array_nodes[window]].max() <= 1e-9
+    assert d[array_nodes[~window]].max() > 1.0
+
+
+def test_soup_is_conforming_without_slivers(full_result):
+    soup = full_result.soup
+    e = np.sort(soup.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    # 2 everywhere, 3 on junction lines: band edges (12 x 2 rings x 24) and the cut loop
+    patches = soup.patches()
+    loop = np.intersect1d(
+        np.unique(soup.faces[patches[(SILICONE, BONE)]]),
+        np.unique(soup.faces[patches[(SILICONE, COCHLEA)]]),
+    )
+    assert counts.min() == 2 and counts.max() == 3
+    assert int((counts == 3).sum()) == 12 * 2 * N_CARRIER + len(loop)
+    assert triangle_quality(soup.points, soup.faces).min() > 0.3
+
+
+def test_flex_contacts_share_channel_labels():
+    channel = np.array([1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7, 8, 9, 10, 11, 12])
+    case = implanted_cochlea(n_contacts=19, pitch=1.1, contact_channel=channel)
+    soup = build_surface_soup(case.surfaces, SoupOptions(check_intersections=False))
+    assert len([k for k in soup.body_label if k >= 100]) == 19
+    assert soup.labels == list(range(1, 16))
+    for k, ch in enumerate(channel, start=1):
+        assert soup.body_label[100 + k] == 3 + ch
+
+
+def test_intersecting_input_is_refused():
+    case = implanted_cochlea(gap=-0.05)  # the carrier pierces the lateral wall
+    with pytest.raises(MeshingError, match="pairs of triangles intersect") as err:
+        mesh_model(case.surfaces, FAST)
+    assert "cochlea|bone" in str(err.value) and "silicone|cochlea" in str(err.value)
+
+
+def test_round_window_must_be_flat(full_case):
+    co = full_case.surfaces.cochlea
+    rw = co.regions["round_window"]
+    inner = np.setdiff1d(
+        np.unique(co.faces[rw]), np.unique(co.faces[np.setdiff1d(np.arange(len(co.faces)), rw)])
+    )
+    pts = co.points.copy()
+    pts[inner] += 0.1 * full_case.rw_normal  # a dome, 0.1 mm high
+    bent = ModelSurfaces(TriSurface(pts, co.faces, co.regions), full_case.surfaces.electrode)
+    with pytest.raises(MeshingError, match=r"deviate up to 0\.\d+ mm from their plane"):
+        build_surface_soup(bent)
+
+
+def test_array_outside_the_cochlea_is_refused(full_case):
+    el = full_case.surfaces.electrode
+    moved = ElectrodeSurface(el.points + [0.0, 0.0, 30.0], el.faces, el.face_bodies)
+    with pytest.raises(MeshingError, match="lie outside the cochlea"):
+        build_surface_soup(ModelSurfaces(full_case.surfaces.cochlea, moved))
+
+
+# --------------------------------------------------------------------------------------
+# intersection check on tiny cases
+# --------------------------------------------------------------------------------------
+_TRI = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+@pytest.mark.parametrize(
+    "offset, shared, expected",
+    [
+        ([0.2, 0.2, -0.5], False, 1),  # a vertical triangle piercing the first
+        ([0.2, 0.2, 0.5], False, 0),  # above it
+        ([0.0, 0.0, 0.0], True, 0),  # piercing, but sharing a vertex: ignored
+    ],
+)
+def test_find_intersections_crossing(offset, shared, expected):
+    second = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.7, 0.7, 0.3]]) + offset
+    faces = np.array([[0, 1, 2], [3, 4, 5]])
+    if shared:  # vertex 0 is a corner of both
+        second = np.array([[9.0, 9.0, 9.0], [0.3, 0.3, -0.5], [0.3, 0.3, 0.5]])
+        faces = np.array([[0, 1, 2], [0, 4, 5]])
+    pts = np.concatenate([_TRI, second])
+    rep = find_intersections(pts, faces)
+    assert len(rep.pairs) == expected
+
+
+def test_find_intersections_coplanar_overlap():
+    pts = np.concatenate([_TRI, _TRI * 0.8 + [0.1, 0.1, 0.0]])
+    rep = find_intersections(pts, np.array([[0, 1, 2], [3, 4, 5]]))
+    assert rep.pairs.tolist() == [[0, 1]]
+
+
+def test_find_intersections_synthetic_surfaces_are_clean(full_case):
+    co, el = full_case.surfaces.cochlea, full_case.surfaces.electrode
+    assert find_intersections(co.points, co.faces).ok
+    assert find_intersections(el.points, el.faces).ok
+
+
+# --------------------------------------------------------------------------------------
+# surface remeshing
+# --------------------------------------------------------------------------------------
+def _uv_sphere(n_lon: int = 48, n_lat: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    th = np.linspace(0, np.pi, n_lat + 1)[1:-1]
+    ph = np.linspace(0, 2 * np.pi, n_lon, endpoint=False)
+    pts = [[0.0, 0.0, 1.0]]
+    pts += [[np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)] for t in th for p in ph]
+    pts.append([0.0, 0.0, -1.0])
+    f = [[0, 1 + j, 1 + (j + 1) % n_lon] for j in range(n_lon)]
+    for i in range(n_lat - 2):
+        for j in range(n_lon):
+            a, b = 1 + i * n_lon + j, 1 + i * n_lon + (j + 1) % n_lon
+            f += [[a, a + n_lon, b + n_lon], [a, b + n_lon, b]]
+    last, base = len(pts) - 1, 1 + (n_lat - 2) * n_lon
+    f += [[last, base + (j + 1) % n_lon, base + j] for j in range(n_lon)]
+    return np.asarray(pts), np.asarray(f)
+
+
+def test_remesh_surface_improves_a_poor_surface():
+    pts, faces = _uv_sphere()  # fans of needles at the poles
+    cap = np.flatnonzero(pts[faces].mean(axis=1)[:, 2] > 0.6)
+    surf = TriSurface(pts, faces, {"round_window": cap})
+    assert triangle_quality(pts, faces).min() < 0.25
+    out = remesh_surface(surf, 0.1)
+    _, counts = out.edges_unique()
+    assert np.all(counts == 2)
+    assert out.volume == pytest.approx(surf.volume, rel=0.01)
+    assert triangle_quality(out.points, out.faces).min() > 0.4
+    cap_area = TriSurface(pts, faces[cap]).area
+    new_cap = TriSurface(out.points, out.faces[out.regions["round_window"]])
+    assert new_cap.area == pytest.approx(cap_area, rel=0.02)
+    assert remesh_surface(surf, 0.1, keep_if_quality=0.2) is surf
+
+
+# --------------------------------------------------------------------------------------
+# validation
+# --------------------------------------------------------------------------------------
+def test_electrode_surface_validation():
+    pts = _TRI
+    with pytest.raises(ConfigError, match=re.escape("face_bodies: expected shape (1, 2)")):
+        ElectrodeSurface(pts, [[0, 1, 2]], [[1, 0, 0]])
+    with pytest.raises(ConfigError, match="two different bodies per face"):
+        ElectrodeSurface(pts, [[0, 1, 2]], [[1, 1]])
+    with pytest.raises(ConfigError, match=re.escape("expected channels in [1, 12]")):
+        ElectrodeSurface(pts, [[0, 1, 2]], [[2, 0]], contact_channel=[13])
+    with pytest.raises(ConfigError, match="needed for more than 12 contacts"):
+        ElectrodeSurface(pts, [[0, 1, 2]], [[14, 0]])
+
+
+def test_model_needs_a_round_window(full_case):
+    co = full_case.surfaces.cochlea
+    with pytest.raises(ConfigError, match="'round_window'"):
+        ModelSurfaces(TriSurface(co.points, co.faces), full_case.surfaces.electrode)
+
+
+def test_options_validation():
+    with pytest.raises(ConfigError, match="box_margin: expected a positive number"):
+        SoupOptions(box_margin=-1.0)
+    with pytest.raises(ConfigError, match="optimizers: expected names from"):
+        MeshingOptions(optimizers=("Smooth",))
+    with pytest.raises(ConfigError, match=re.escape("mean: expected a value in [0.0, 1.0]")):
+        QualityThresholds(mean=1.5)
+    with pytest.raises(ConfigError, match="soup: expected a SurfaceSoup"):
+        mesh_soup("not a soup")
+
+
+def test_foreign_gmsh_state_is_not_destroyed():
+    import gmsh
+
+    gmsh.initialize(interruptible=False)
+    try:
+        with pytest.raises(MeshingError, match="already initialised"):
+            remesh_surface(TriSurface(*_uv_sphere()), 0.2)
+        assert gmsh.isInitialized()
+    finally:
+        gmsh.finalize()
+
+
+# --------------------------------------------------------------------------------------
+# slow: the default (stricter) quality measure, which needs the Netgen optimiser
+# --------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_default_measure_meets_thresholds_after_optimisation(full_case):
+    result = mesh_model(full_case.surfaces)
+    report = result.report
+    assert report.quality_measure == QUALITY_MEASURE
+    assert report.quality.meets(QualityThresholds())
+    assert "Netgen" in report.optimizers_run
+    enclosed = result.soup.label_volumes()
+    for lab in range(1, 16):
+        assert result.mesh.label_volume(lab) == pytest.approx(enclosed[lab], rel=0.01)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    raises=MeshingError,
+    reason="known limitation: remesh_surface leaves a few poor triangles (q ~0.26, a 0.05 mm "
+    "edge) where re-parametrisation patches meet; the tetrahedra there get min Q ~0.03",
+)
+def test_remeshed_cochlea_meshes(full_case):
+    co = remesh_surface(full_case.surfaces.cochlea, 0.12)
+    result = mesh_model(ModelSurfaces(co, full_case.surfaces.electrode), FAST)
+    assert sorted(set(result.mesh.labels.tolist())) == list(range(1, 16))
+    assert result.report.quality.meets(QualityThresholds())
