@@ -134,7 +134,7 @@ class ShapeModel:
         Variance of the training set over all modes (for the share each mode explains).
     training : (N, P, 3) float, mm
         The aligned training shapes (for the metrics). A saved model keeps them as their
-        coefficients on the kept modes, so after loading they are the reconstructions.
+        coefficients on the kept modes plus the float32 residual the modes leave.
     layout : ShapeLayout
     metadata : Mapping[str, Any]
         ``version``, ``units``, ``synthetic``, ``training_set``, ``alignment``,
@@ -316,9 +316,11 @@ class ShapeModel:
             "modes": self.modes,
             "std": self.std,
             "total_variance": np.array(self.total_variance),
-            # The aligned training shapes, stored by their coefficients on the kept modes
-            # (exact when every mode is kept; the residual RMS is recorded in the header).
+            # The aligned training shapes: their coefficients on the kept modes, and what the
+            # kept modes leave (float32; so the metrics of a loaded model are unbiased).
             "training_coefficients": self.training_coefficients(),
+            "training_residual": (self.training - self.mean - np.tensordot(
+                self.training_coefficients(), self.modes, axes=1)).astype(np.float32),
             "lumen_faces": lay.lumen_faces.astype(np.int32),
             "st_faces": lay.st_faces.astype(np.int32),
         }
@@ -382,7 +384,8 @@ def load_shape_model(path: str | os.PathLike | None = None) -> ShapeModel:
         modes=data["modes"],
         std=data["std"],
         total_variance=float(data["total_variance"]),
-        training=data["mean"] + np.tensordot(data["training_coefficients"], data["modes"], axes=1),
+        training=data["mean"] + np.tensordot(data["training_coefficients"], data["modes"], axes=1)
+        + data.get("training_residual", 0.0),
         layout=layout,
         metadata=header["metadata"],
     )
