@@ -454,7 +454,7 @@ def build_cochlea(
     params : CochleaParameters, optional
         The anatomy (defaults: the prior means).
     resolution : Resolution, optional
-        The discretisation (defaults: about 25k lumen and 16k scala tympani triangles).
+        The discretisation (defaults: about 22k lumen and 16k scala tympani triangles).
 
     Returns
     -------
