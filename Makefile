@@ -16,10 +16,10 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/cimodel ssm sample --weights 0 --render --out $(DEMO)/cochlea.stl
-	$(BIN)/cimodel ssm modes --out $(DEMO)/modes.png
+	$(BIN)/cimodel generate --out $(DEMO)
+	$(BIN)/cimodel ssm modes --out $(DEMO)/ssm_modes.png
 	$(BIN)/cimodel anatomy profile --n 200 --out $(DEMO)/st_profile.png
-	@echo "demo written to $(DEMO)/"
+	@echo "demo written to $(DEMO)/ (open $(DEMO)/report.html)"
 
 test: $(STAMP)
 	$(BIN)/pytest -m "not slow"

@@ -99,6 +99,16 @@ def _reference():
     return lambda: simulate_reference(m, "FLEX28")
 
 
+@bench("cimodel generate: the mean patient end to end (FLEX28, 100 fibres, 4 formats, report)", "", 2, None)
+def _generate():
+    import tempfile
+
+    from cimodel.pipeline import GenerateConfig, generate
+
+    tmp = tempfile.mkdtemp()
+    return lambda: generate(GenerateConfig(), f"{tmp}/model")
+
+
 def _machine() -> str:
     cpu = platform.processor() or "unknown"
     try:

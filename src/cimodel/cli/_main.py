@@ -11,7 +11,7 @@ import typer
 
 from .._version import __version__
 from ..errors import CimodelError
-from . import _anatomy, _electrode, _insert, _ssm
+from . import _anatomy, _electrode, _generate, _insert, _ssm
 from ._common import err_console
 
 # typer >= 0.20 vendors its own copy of click: catch the exceptions of both.
@@ -35,6 +35,7 @@ app.add_typer(_ssm.app, name="ssm")
 app.add_typer(_anatomy.app, name="anatomy")
 app.add_typer(_electrode.app, name="electrode")
 app.command("insert")(_insert.insert)
+app.command("generate")(_generate.generate)
 
 
 def _version(value: bool) -> None:

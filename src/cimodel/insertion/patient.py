@@ -130,9 +130,9 @@ def clear_of_wall(
     radius_mm: np.ndarray,
     *,
     margin_mm: float = 0.01,
-    iterations: int = 150,
+    iterations: int = 300,
     tolerance_mm: float = 0.005,
-    smooth: float = 0.25,
+    smooth: float = 0.05,
 ) -> np.ndarray:
     """Move rod nodes so that each stands at least its radius plus ``margin_mm`` from the wall.
 
@@ -147,7 +147,7 @@ def clear_of_wall(
         raise ConfigError(f"radius_mm: expected shape ({len(x)},), got {r.shape}")
     need = r + margin_mm
     excess = None
-    for it in range(iterations):
+    for _ in range(iterations):
         gap, grad = lumen.gap_and_gradient(x)
         excess = gap + need  # > 0: closer to the wall than radius + margin
         bad = excess > 0
@@ -155,7 +155,7 @@ def clear_of_wall(
             return x
         gn = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-12)
         x[bad] -= (excess[bad] + 0.2 * margin_mm)[:, None] * gn[bad]
-        if smooth > 0 and len(x) > 2 and it < iterations // 2:
+        if smooth > 0 and len(x) > 2:
             lap = np.zeros_like(x)
             lap[1:-1] = 0.5 * (x[:-2] + x[2:]) - x[1:-1]
             x += smooth * lap

@@ -294,6 +294,8 @@ def insert_array(
     traj_s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(traj, axis=0), axis=1))])
     entry_s = _entry_arc(lumen, traj, traj_s)
     depth = depth_mm
+    if insertion == "simulate" and depth is not None:
+        depth = min(depth, entry_s)  # the pushed length, as far as it lies inside
     if depth is None and contacts_out is None:
         # Full insertion: all but the last LEAD_OUTSIDE_MM of the carrier, which stands for
         # the lead leaving through the round window (the volume model cuts it there).
@@ -313,7 +315,7 @@ def insert_array(
         design=design, mesh=mesh, placement=placement, trajectory=traj, trajectory_s=traj_s,
         entry_s=entry_s, insertion=insertion, force_depth_mm=force_d, force_N=force,
         measures=measures["scalars"], area_change_pct=measures["area"],
-        metadata={"cimodel_version": __version__, "timings": timings,
+        metadata={"cimodel_version": __version__, "timings": timings, "wall_margin_mm": wall_margin_mm,
                   "synthetic": bool(cochlea.metadata.get("synthetic", False))},
     )
 

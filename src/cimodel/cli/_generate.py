@@ -1,0 +1,67 @@
+"""``cimodel generate``: the whole pipeline, one patient, into one folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from ..errors import ConfigError
+from ._common import console, parse_weights
+
+STAGES = ["shape model", "insertion", "fibres", "volume mesh", "materials", "export", "report"]
+
+
+def generate(
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder (created; its files are replaced)."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="A random patient: mode weights drawn with this seed (within ±3 SD)."),
+    weights: Optional[str] = typer.Option(None, "--weights", help="The patient's mode weights in SD units, comma-separated (default: the mean)."),
+    electrode: Optional[str] = typer.Option(None, "--electrode", "-e", help="A built-in design or a design TOML file (default FLEX28)."),
+    depth: Optional[float] = typer.Option(None, "--depth", help="Insertion depth inside the round window (mm); default: full insertion."),
+    contacts_out: Optional[int] = typer.Option(None, "--contacts-out", help="Partial insertion leaving 1, 2 or 3 basal contacts outside."),
+    fibers: Optional[int] = typer.Option(None, "--fibers", help="Number of nerve fibres (default 100; 0 for none)."),
+    formats: Optional[str] = typer.Option(None, "--formats", help="Mesh formats, comma-separated, from msh, vtu, xdmf, inp (default: all)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="A TOML file with any of the settings (the options above win)."),
+    model_file: Optional[Path] = typer.Option(None, "--model", help="A shape-model file (.npz); default: the shipped model."),
+    pictures: bool = typer.Option(True, "--pictures/--no-pictures", help="Write report.html with pictures."),
+) -> None:
+    """Build a patient's finite-element model: mesh files, surfaces, fibres, materials, summary, report."""
+    from ..pipeline import GenerateConfig
+    from ..pipeline import generate as run
+
+    over = {
+        "seed": seed,
+        "weights": tuple(parse_weights(weights)) if weights is not None else None,
+        "electrode": electrode,
+        "depth_mm": depth,
+        "contacts_out": contacts_out,
+        "fibers": fibers,
+        "formats": tuple(f for f in formats.split(",") if f.strip()) if formats is not None else None,
+        "model": str(model_file) if model_file is not None else None,
+    }
+    if contacts_out is not None and contacts_out not in (1, 2, 3):
+        raise ConfigError(f"--contacts-out: expected 1, 2 or 3, got {contacts_out}")
+    if seed is not None and weights is not None:
+        raise ConfigError("--seed / --weights: expected at most one of them, got both")
+    if config is not None:
+        cfg = GenerateConfig.from_toml(config, **over)
+    else:
+        cfg = GenerateConfig(**{k: v for k, v in over.items() if v is not None})
+    with Progress(TextColumn("{task.description:<14}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TimeElapsedColumn(), console=console, transient=True) as bar:
+        task = bar.add_task("starting", total=len(STAGES))
+
+        def progress(stage: str) -> None:
+            bar.update(task, description=stage, completed=STAGES.index(stage) if stage in STAGES else 0)
+
+        res = run(cfg, out, pictures=pictures, progress=progress)
+        bar.update(task, completed=len(STAGES))
+    s = res.summary
+    q = s["mesh"]["quality"]
+    console.print(
+        f"{s['mesh']['tetrahedra']} tetrahedra, {len(s['mesh']['labels'])} labels, Q_tet mean {q['mean']:.3f} "
+        f"min {q['min']:.3f} p01 {q['p01']:.3f}; depth {s['insertion']['depth_mm']:.1f} mm, "
+        f"{s['insertion']['contacts_outside']} contacts outside; {s['timing_s']['total']:.1f} s -> {out}"
+    )

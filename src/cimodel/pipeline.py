@@ -1,0 +1,387 @@
+"""The whole pipeline of Mangado et al.'s Fig. 1: patient → insertion → fibres → volume model.
+
+``generate(config, out)`` builds one patient's finite-element model and writes it to a folder
+(the mesh in the requested formats, the surfaces, the fibres, the materials and boundary
+conditions, ``summary.json`` and ``report.html``). The folder is written to a temporary
+sibling first and moved into place at the end, so a failed run leaves no half-written model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import shutil
+import tempfile
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from ._version import __version__
+from .errors import ConfigError, MeshingError
+
+__all__ = ["GenerateConfig", "GenerateResult", "generate", "build_model", "FORMATS", "DEFAULTS_SOURCES"]
+
+logger = logging.getLogger(__name__)
+
+#: Mesh formats ``generate`` can write, and their file names.
+FORMATS = {"msh": "mesh.msh", "vtu": "mesh.vtu", "xdmf": "mesh.xdmf", "inp": "mesh.inp"}
+
+#: Where each default of :class:`GenerateConfig` comes from.
+DEFAULTS_SOURCES = {
+    "electrode": "FLEX28, the array of Mangado et al.",
+    "insertion": "reference: simulated once on the shape model's mean, as the paper (section 2.2)",
+    "fibers": "100 fibres (assumed; the paper does not give a count)",
+    "compartments": "50 per fibre (assumed)",
+    "materials": "mangado2018: Table 1 of the paper (cochlea 0.70, bone 6.41, silicone 10.1, electrode 0.001 Ω·m)",
+    "stimulation": "monopolar, 100 µA on channel 1, return on the outer bone boundary (assumed; typical currents 0.1–1.5 mA)",
+    "box_margin_mm": "2 mm of bone around the cochlea (assumed)",
+    "wall_margin_mm": "0.06 mm of fluid between array and wall, the thinnest film the mesher fills with well-shaped tetrahedra (measured)",
+    "formats": "msh, vtu, xdmf, inp: the formats FE solvers read",
+    "msh_version": "4.1, gmsh's current format",
+}
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """Everything ``cimodel generate`` needs; every default's source is in :data:`DEFAULTS_SOURCES`.
+
+    Attributes
+    ----------
+    seed : int, optional
+        A random patient: mode weights drawn with this seed (within ±3 SD).
+    weights : tuple of float, optional
+        The patient's mode weights (SD units). Neither: the mean patient.
+    model : str, optional
+        A shape-model file (default: the shipped model).
+    electrode : str
+        A built-in design or a design TOML file.
+    depth_mm, contacts_out : optional
+        Insertion depth, or the number of basal contacts left outside (1–3).
+    insertion : {"reference", "simulate"}
+    fibers, compartments : int
+        Nerve fibres and compartments per fibre.
+    materials : str
+        ``"mangado2018"``, ``"literature"`` or a materials TOML file.
+    stimulation : Mapping
+        ``{"active": {channel: current_A}, "return_to": "ground" | channel}``.
+    box_margin_mm, wall_margin_mm : float
+    formats : tuple of str
+        Among :data:`FORMATS`.
+    msh_version : float
+        4.1 or 2.2.
+    """
+
+    seed: int | None = None
+    weights: tuple[float, ...] | None = None
+    model: str | None = None
+    electrode: str = "FLEX28"
+    depth_mm: float | None = None
+    contacts_out: int | None = None
+    insertion: str = "reference"
+    fibers: int = 100
+    compartments: int = 50
+    materials: str = "mangado2018"
+    stimulation: Mapping[str, Any] = field(default_factory=lambda: {"active": {1: 100e-6}, "return_to": "ground"})
+    box_margin_mm: float = 2.0
+    wall_margin_mm: float = 0.06
+    formats: tuple[str, ...] = ("msh", "vtu", "xdmf", "inp")
+    msh_version: float = 4.1
+
+    def __post_init__(self) -> None:
+        if self.seed is not None and self.weights is not None:
+            raise ConfigError("seed / weights: expected at most one of them, got both")
+        if self.depth_mm is not None and self.contacts_out is not None:
+            raise ConfigError("depth_mm / contacts_out: expected at most one of them, got both")
+        if self.contacts_out is not None and self.contacts_out not in (1, 2, 3):
+            raise ConfigError(f"contacts_out: expected 1, 2 or 3, got {self.contacts_out!r}")
+        if self.insertion not in ("reference", "simulate"):
+            raise ConfigError(f"insertion: expected 'reference' or 'simulate', got {self.insertion!r}")
+        if int(self.fibers) != self.fibers or self.fibers < 0:
+            raise ConfigError(f"fibers: expected a whole number >= 0, got {self.fibers!r}")
+        if int(self.compartments) != self.compartments or self.compartments < 2:
+            raise ConfigError(f"compartments: expected a whole number >= 2, got {self.compartments!r}")
+        fm = tuple(str(f).strip().lower() for f in self.formats)
+        unknown = [f for f in fm if f not in FORMATS]
+        if unknown or not fm:
+            raise ConfigError(f"formats: expected names from {sorted(FORMATS)}, got {list(self.formats)}")
+        object.__setattr__(self, "formats", fm)
+        if self.msh_version not in (4.1, 2.2):
+            raise ConfigError(f"msh_version: expected 4.1 or 2.2, got {self.msh_version!r}")
+        for name in ("box_margin_mm", "wall_margin_mm"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= 0:
+                raise ConfigError(f"{name}: expected a positive number (mm), got {v!r}")
+        if self.weights is not None:
+            object.__setattr__(self, "weights", tuple(float(w) for w in self.weights))
+
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike, **overrides: Any) -> "GenerateConfig":
+        """Read a config TOML (top-level keys = the attributes); ``overrides`` win over the file."""
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"--config: no file at {str(p)!r}")
+        try:
+            data = tomllib.loads(p.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"--config: {p} is not valid TOML ({exc})") from exc
+        valid = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - valid)
+        if unknown:
+            raise ConfigError(f"--config: unknown keys {unknown}; valid keys are {sorted(valid)}")
+        if "stimulation" in data and "active" in data["stimulation"]:
+            data["stimulation"] = {**data["stimulation"],
+                                   "active": {int(k): float(v) for k, v in data["stimulation"]["active"].items()}}
+        if "formats" in data:
+            data["formats"] = tuple(data["formats"])
+        if "weights" in data:
+            data["weights"] = tuple(data["weights"])
+        data.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**data)
+
+    def as_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["stimulation"] = {**d["stimulation"], "active": {str(k): v for k, v in d["stimulation"]["active"].items()}}
+        return d
+
+
+@dataclass(frozen=True, repr=False)
+class GenerateResult:
+    """What ``generate`` built: the products of every stage, and the summary."""
+
+    cochlea: Any
+    implanted: Any
+    fibers: Any
+    mesh: Any
+    mesh_report: Any
+    materials: Any
+    stimulation: Any
+    summary: Mapping[str, Any]
+
+    def __repr__(self) -> str:
+        m = self.summary["mesh"]
+        return f"GenerateResult({m['tetrahedra']} tetrahedra, {len(m['labels'])} labels)"
+
+
+def _stimulation(spec: Mapping[str, Any], channels_present: Sequence[int]):
+    from .materials import Stimulation
+
+    active = {int(k): float(v) for k, v in dict(spec.get("active", {1: 100e-6})).items()}
+    missing = sorted(set(active) - set(channels_present))
+    if missing:
+        raise ConfigError(
+            f"stimulation: active channels {missing} are not in the model (channels present: "
+            f"{sorted(channels_present)})"
+        )
+    return Stimulation(active=active, return_to=spec.get("return_to", "ground"))
+
+
+def _insert_with_margin(insert_array, cochlea, config: GenerateConfig, model, model_path):
+    """Insert with the configured fluid film between array and wall, thinner where the
+    scala tympani is too narrow for it (down to the insertion's own 0.01 mm)."""
+    from .errors import InsertionError
+
+    margins = [m for m in (config.wall_margin_mm, 0.04, 0.02, 0.01) if m <= config.wall_margin_mm]
+    last = None
+    for m in margins:
+        try:
+            return insert_array(cochlea, config.electrode, depth_mm=config.depth_mm,
+                                contacts_out=config.contacts_out, insertion=config.insertion,
+                                model=model, model_path=model_path, wall_margin_mm=m)
+        except InsertionError as exc:
+            if "too narrow" not in str(exc):
+                raise
+            logger.info("fluid film of %.2f mm does not fit: %s", m, exc)
+            last = exc
+    raise last
+
+
+def build_model(config: GenerateConfig, progress: Callable[[str], None] | None = None) -> GenerateResult:
+    """Run every stage in memory (no files): patient, insertion, fibres, mesh, materials."""
+    from .anatomy import measure_cochlea
+    from .fibers import FiberConfig, build_fibers
+    from .geometry.surface import TriSurface
+    from .insertion.pipeline import INSERTION_KEYS, insert_array
+    from .materials import load_material_table, material_table
+    from .ssm import default_model, default_model_path, load_shape_model
+    from .volume.mesher import MeshingOptions, mesh_model
+    from .volume.quality import quality_report, tetrahedron_quality
+    from .volume.surfaces import ElectrodeSurface, ModelSurfaces, SoupOptions
+
+    say = progress or (lambda stage: None)
+    timing: dict[str, float] = {}
+    t_all = time.perf_counter()
+
+    say("shape model")
+    t = time.perf_counter()
+    if config.model is None:
+        model, model_path = default_model(), default_model_path()
+    else:
+        model, model_path = load_shape_model(config.model), Path(config.model)
+    if config.seed is not None:
+        w = model.sample_weights(config.seed)
+    else:
+        w = model.check_weights(config.weights or ())
+    cochlea = model.instance(w)
+    anatomy = measure_cochlea(cochlea)
+    timing["anatomy"] = time.perf_counter() - t
+
+    say("insertion")
+    t = time.perf_counter()
+    implanted = _insert_with_margin(insert_array, cochlea, config, model, model_path)
+    if implanted.design.n_channels > 12:
+        raise ConfigError(
+            f"electrode: {implanted.design.name} has {implanted.design.n_channels} channels; the volume "
+            "model labels 12 (contact_1 … contact_12)"
+        )
+    timing["insertion"] = time.perf_counter() - t
+
+    say("fibres")
+    t = time.perf_counter()
+    bundle = build_fibers(cochlea, FiberConfig(count=config.fibers, compartments=config.compartments)) \
+        if config.fibers > 0 else None
+    timing["fibers"] = time.perf_counter() - t
+
+    say("volume mesh")
+    t = time.perf_counter()
+    es = ElectrodeSurface(points=implanted.placement.points, faces=implanted.mesh.faces,
+                          face_bodies=implanted.mesh.face_bodies,
+                          contact_channel=implanted.mesh.contact_channel)
+    options = MeshingOptions(soup=SoupOptions(box_margin=config.box_margin_mm), quality=tetrahedron_quality)
+    # The array leaves through the basal end of the duct; the mesher lets it through the
+    # region named "round_window". The anatomical round window is the scala tympani half of
+    # the basal cap; a thick array near the basilar partition can cross the cap just above
+    # it, so the whole basal cap is opened for the cut.
+    lumen = cochlea.lumen
+    lumen_for_mesh = TriSurface(lumen.points, lumen.faces, {"round_window": lumen.regions["basal_cap"]})
+    depth0 = implanted.measures["depth_mm"]
+    for shift in (0.0, -0.03, -0.06, -0.09, -0.12):
+        if shift:
+            # A ring of the array's mesh lies in the round-window plane: move the array by
+            # a few hundredths of a millimetre (no contact changes side: they are 0.4 mm
+            # long and at least half a pitch from the plane).
+            logger.info("array mesh ring in the round-window plane: depth moved by %.2f mm", shift)
+            implanted = insert_array(cochlea, config.electrode, depth_mm=depth0 + shift,
+                                     insertion=config.insertion, model=model, model_path=model_path,
+                                     wall_margin_mm=implanted.metadata["wall_margin_mm"])
+            es = ElectrodeSurface(points=implanted.placement.points, faces=implanted.mesh.faces,
+                                  face_bodies=implanted.mesh.face_bodies,
+                                  contact_channel=implanted.mesh.contact_channel)
+        try:
+            result = mesh_model(ModelSurfaces(cochlea=lumen_for_mesh, electrode=es), options)
+            break
+        except MeshingError as exc:
+            if "round-window plane after snapping" not in str(exc) or shift == -0.12:
+                raise
+    mesh, report = result.mesh, result.report
+    timing["mesh"] = time.perf_counter() - t
+
+    say("materials")
+    t = time.perf_counter()
+    if config.materials in ("mangado2018", "literature"):
+        materials = material_table(config.materials)
+    else:
+        materials = load_material_table(config.materials)
+    present = sorted(int(name.split("_")[1]) for name in mesh.label_names.values() if name.startswith("contact_"))
+    stimulation = _stimulation(config.stimulation, present)
+    q = quality_report(mesh)
+    timing["materials"] = time.perf_counter() - t
+    timing["total"] = time.perf_counter() - t_all
+
+    labels = {}
+    vols = mesh.volumes
+    for lid, name in sorted(mesh.label_names.items()):
+        sel = mesh.labels == lid
+        if sel.any():
+            labels[name] = {"id": int(lid), "tetrahedra": int(sel.sum()), "volume_mm3": float(vols[sel].sum()),
+                            "surface_volume_mm3": float(report.enclosed_volume.get(name, np.nan)),
+                            "volume_error_pct": 100.0 * float(report.volume_error.get(name, np.nan))}
+    ins = implanted.measures
+    summary = {
+        "version": __version__,
+        "synthetic": bool(model.metadata.get("synthetic", False)),
+        "seed": config.seed,
+        "mode_weights": np.asarray(w).tolist(),
+        "model": model.metadata.get("name"),
+        "config": config.as_dict(),
+        "anatomy": {k: v for k, v in anatomy.as_dict().items()},
+        "insertion": {**{k: ins[k] for k in INSERTION_KEYS}, "electrode": implanted.design.name,
+                      "mode": config.insertion, "channels_inside": ins["channels_inside"],
+                      "channels_outside": ins["channels_outside"],
+                      "contacts_removed_with_cut": list(report.removed_contacts),
+                      "channels_removed_with_cut": list(report.removed_channels)},
+        "fibers": {"count": 0 if bundle is None else int(len(bundle.start)),
+                   "compartments": int(config.compartments)},
+        "mesh": {
+            "nodes": int(len(mesh.points)),
+            "tetrahedra": int(len(mesh.tets)),
+            "labels": labels,
+            "quality": {"measure": "Q_tet, eq. 6 of Mangado et al.", "mean": q.mean, "std": q.std,
+                        "min": q.min, "p01": q.p01},
+            "intersections": 0 if report.intersections is None else int(len(report.intersections.pairs)),
+            "surface_triangles": int(report.n_surface_triangles),
+        },
+        "materials": materials.name,
+        "stimulation": stimulation.to_dict(),
+        "timing_s": timing,
+    }
+    return GenerateResult(cochlea=cochlea, implanted=implanted, fibers=bundle, mesh=mesh, mesh_report=report,
+                          materials=materials, stimulation=stimulation, summary=summary)
+
+
+def generate(config: GenerateConfig, out: str | os.PathLike, *, pictures: bool = True,
+             progress: Callable[[str], None] | None = None) -> GenerateResult:
+    """Build the model and write it to the folder ``out`` (see the module docstring)."""
+    from .export import write, write_materials_json
+    from .fibers.io import write_fibers_csv, write_fibers_vtp
+    from .io import write_surface
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"out: expected a folder, got the file {str(out)!r}")
+    res = build_model(config, progress)
+    say = progress or (lambda stage: None)
+    say("export")
+    t = time.perf_counter()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-tmp-", dir=out.parent))
+    try:
+        for fmt in config.formats:
+            opts = {"msh_version": config.msh_version} if fmt == "msh" else {}
+            write(tmp / FORMATS[fmt], res.mesh, format=fmt, materials=res.materials,
+                  stimulation=res.stimulation, **opts)
+        write_surface(tmp / "cochlea.stl", res.cochlea.lumen)
+        write_surface(tmp / "electrode.stl", res.implanted.surface())
+        if res.fibers is not None:
+            write_fibers_vtp(tmp / "fibers.vtp", res.fibers)
+            write_fibers_csv(tmp / "fibers.csv", res.fibers)
+        write_materials_json(tmp / "materials.json", res.mesh, res.materials, res.stimulation)
+        summary = dict(res.summary)
+        summary["timing_s"] = {**summary["timing_s"], "export": time.perf_counter() - t}
+        if pictures:
+            say("report")
+            from .render.report import write_report
+
+            t2 = time.perf_counter()
+            write_report(tmp, res, summary)
+            summary["timing_s"]["report"] = time.perf_counter() - t2
+        summary["timing_s"]["total"] = sum(v for k, v in summary["timing_s"].items() if k != "total")
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+        if pictures:
+            from .render.report import write_report_html
+
+            write_report_html(tmp, summary)
+        out.mkdir(exist_ok=True)
+        for item in tmp.iterdir():
+            dest = out / item.name
+            if dest.is_dir():
+                shutil.rmtree(dest)
+            os.replace(item, dest)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return dataclasses.replace(res, summary=summary)

@@ -1,0 +1,139 @@
+"""``cimodel generate``: the whole pipeline (issue: the finite-element model)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cimodel.cli import main
+from cimodel.errors import ConfigError
+from cimodel.export import read
+from cimodel.pipeline import GenerateConfig, build_model, generate
+
+THRESH = {"mean": 0.8, "min": 0.1, "p01": 0.4}
+
+
+def _check_model(summary, *, full: bool):
+    m = summary["mesh"]
+    names = set(m["labels"])
+    if full:
+        assert names == {"bone", "cochlea", "silicone", *(f"contact_{k}" for k in range(1, 13))}
+    else:
+        removed = summary["insertion"]["channels_removed_with_cut"]
+        assert names == {"bone", "cochlea", "silicone"} | {
+            f"contact_{k}" for k in range(1, 13) if k not in removed}
+    for name, lab in m["labels"].items():
+        assert abs(lab["volume_error_pct"]) <= 1.0, name  # tetrahedra fill the surface's volume
+    assert m["intersections"] == 0
+    q = m["quality"]
+    assert q["mean"] >= THRESH["mean"] and q["min"] >= THRESH["min"] and q["p01"] >= THRESH["p01"]
+
+
+@pytest.fixture(scope="module")
+def mean_model(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gen") / "mean"
+    res = generate(GenerateConfig(fibers=20), out)
+    return out, res
+
+
+def test_generate_writes_every_file(mean_model):
+    out, res = mean_model
+    for name in ("mesh.msh", "mesh.vtu", "mesh.xdmf", "mesh.h5", "mesh.inp", "cochlea.stl", "electrode.stl",
+                 "fibers.vtp", "fibers.csv", "materials.json", "summary.json", "report.html", "model.png",
+                 "cut.png", "quality.png"):
+        assert (out / name).is_file(), name
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("version", "seed", "mode_weights", "anatomy", "insertion", "fibers", "mesh", "timing_s"):
+        assert key in s
+    for key in ("cdl_oc_mm", "cdl_lw_mm", "turns"):
+        assert key in s["anatomy"]
+    for key in ("depth_mm", "angular_depth_deg", "contacts_inside", "contacts_outside", "length_change_pct",
+                "area_change_pct_mean", "area_change_pct_std", "max_penetration_mm"):
+        assert key in s["insertion"]
+    assert s["fibers"] == {"count": 20, "compartments": 50}
+    assert {"nodes", "tetrahedra", "labels", "quality", "intersections"} <= set(s["mesh"])
+    assert {"total", "anatomy", "insertion", "fibers", "mesh", "export"} <= set(s["timing_s"])
+    assert s["synthetic"] is True
+    _check_model(s, full=True)
+    mat = json.loads((out / "materials.json").read_text())
+    assert "bone" in json.dumps(mat) and "version" in json.dumps(mat).lower()
+
+
+@pytest.mark.parametrize("fname", ["mesh.msh", "mesh.vtu", "mesh.xdmf", "mesh.inp"])
+def test_every_format_reads_back(mean_model, fname):
+    out, res = mean_model
+    back = read(out / fname)
+    mesh = res.mesh
+    assert len(back.tets) == len(mesh.tets)
+    assert len(back.points) == len(mesh.points)
+    # same labels with the same counts
+    a = dict(zip(*np.unique(mesh.labels, return_counts=True)))
+    b = dict(zip(*np.unique(back.labels, return_counts=True)))
+    assert a == b
+    # same tetrahedra (as sets of node coordinates)
+    key = lambda m: np.sort(np.round(m.points[m.tets].mean(axis=1), 6).view("f8,f8,f8").ravel())  # noqa: E731
+    assert np.array_equal(key(back), key(mesh))
+
+
+def test_same_seed_same_mesh():
+    a = build_model(GenerateConfig(seed=3, fibers=0))
+    b = build_model(GenerateConfig(seed=3, fibers=0))
+    np.testing.assert_array_equal(a.mesh.points, b.mesh.points)
+    np.testing.assert_array_equal(a.mesh.tets, b.mesh.tets)
+    np.testing.assert_array_equal(a.mesh.labels, b.mesh.labels)
+
+
+def test_config_validation(tmp_path):
+    with pytest.raises(ConfigError, match="formats: expected names from"):
+        GenerateConfig(formats=("stl",))
+    with pytest.raises(ConfigError, match="contacts_out: expected 1, 2 or 3"):
+        GenerateConfig(contacts_out=5)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('electrode = "FLEX24"\nfibers = 10\nnonsense = 1\n')
+    with pytest.raises(ConfigError, match=r"unknown keys \['nonsense'\]"):
+        GenerateConfig.from_toml(cfg)
+    cfg.write_text('electrode = "FLEX24"\nfibers = 10\n[stimulation]\nactive = {"2" = 2e-4}\n')
+    c = GenerateConfig.from_toml(cfg, fibers=5)
+    assert c.electrode == "FLEX24" and c.fibers == 5 and c.stimulation["active"] == {2: 2e-4}
+
+
+def test_cli_generate_bad_arguments(tmp_path, capsys):
+    assert main(["generate", "--contacts-out", "7", "--out", str(tmp_path / "x")]) == 1
+    assert main(["generate", "--formats", "msh,stl", "--out", str(tmp_path / "x")]) == 1
+    assert "formats: expected names from" in capsys.readouterr().err.replace("\n", " ")
+    assert main(["generate", "--config", str(tmp_path / "none.toml"), "--out", str(tmp_path / "x")]) == 1
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_generate(tmp_path):
+    out = tmp_path / "p"
+    assert main(["generate", "--seed", "4", "--contacts-out", "2", "--fibers", "10", "--formats", "vtu",
+                 "--no-pictures", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["seed"] == 4 and s["insertion"]["contacts_outside"] == 2
+    assert (out / "mesh.vtu").is_file() and not (out / "mesh.msh").exists()
+    _check_model(s, full=False)
+
+
+@pytest.mark.slow
+def test_25_random_patients_full_and_partial():
+    """As the paper: 25 random patients, FLEX28, full insertion and 1, 2, 3 contacts out.
+
+    Every model that is built meets the acceptance (labels, volumes, no intersections,
+    quality). Not every case builds yet: the ones that fail must fail with a named error
+    (a cochlea too short for the requested partial insertion, or a mesher refusal), and
+    their share is bounded here and reported in BENCHMARKS.md.
+    """
+    from cimodel.errors import InsertionError, MeshingError
+
+    failures = []
+    for seed in range(25):
+        for k in (None, 1, 2, 3):
+            try:
+                r = build_model(GenerateConfig(seed=seed, fibers=0, contacts_out=k))
+            except (InsertionError, MeshingError) as exc:
+                failures.append((seed, k, str(exc)[:120]))
+                continue
+            full = k is None and r.summary["insertion"]["contacts_outside"] == 0
+            _check_model(r.summary, full=full)
+    assert len(failures) <= 25, failures
