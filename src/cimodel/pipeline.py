@@ -385,3 +385,14 @@ def generate(config: GenerateConfig, out: str | os.PathLike, *, pictures: bool =
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return dataclasses.replace(res, summary=summary)
+
+
+def summary_or_error(config: GenerateConfig) -> tuple[dict[str, Any] | None, str | None]:
+    """Build a model in memory and return ``(summary, None)``, or ``(None, error)`` for a
+    cimodel error (for runs over many patients in worker processes)."""
+    from .errors import CimodelError
+
+    try:
+        return dict(build_model(config).summary), None
+    except CimodelError as exc:
+        return None, f"{type(exc).__name__}: {exc}"

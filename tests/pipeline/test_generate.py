@@ -120,20 +120,24 @@ def test_25_random_patients_full_and_partial():
     """As the paper: 25 random patients, FLEX28, full insertion and 1, 2, 3 contacts out.
 
     Every model that is built meets the acceptance (labels, volumes, no intersections,
-    quality). Not every case builds yet: the ones that fail must fail with a named error
-    (a cochlea too short for the requested partial insertion, or a mesher refusal), and
-    their share is bounded here and reported in BENCHMARKS.md.
+    quality). Not every case builds yet: the ones that fail must fail with a named cimodel
+    error (a cochlea too short for the requested partial insertion, or a mesher refusal),
+    and their share is bounded here and reported in the notes. Two worker processes.
     """
-    from cimodel.errors import InsertionError, MeshingError
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
 
+    from cimodel.pipeline import summary_or_error
+
+    cases = [(seed, k) for seed in range(25) for k in (None, 1, 2, 3)]
+    configs = [GenerateConfig(seed=seed, fibers=0, contacts_out=k) for seed, k in cases]
+    with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
+        results = list(pool.map(summary_or_error, configs))
     failures = []
-    for seed in range(25):
-        for k in (None, 1, 2, 3):
-            try:
-                r = build_model(GenerateConfig(seed=seed, fibers=0, contacts_out=k))
-            except (InsertionError, MeshingError) as exc:
-                failures.append((seed, k, str(exc)[:120]))
-                continue
-            full = k is None and r.summary["insertion"]["contacts_outside"] == 0
-            _check_model(r.summary, full=full)
+    for (seed, k), (summary, error) in zip(cases, results):
+        if summary is None:
+            failures.append((seed, k, error[:120]))
+            continue
+        full = k is None and summary["insertion"]["contacts_outside"] == 0
+        _check_model(summary, full=full)
     assert len(failures) <= 25, failures
