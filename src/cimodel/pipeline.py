@@ -12,8 +12,6 @@ import dataclasses
 import json
 import logging
 import os
-import shutil
-import tempfile
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -22,6 +20,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from ._files import staged_dir
 from ._version import __version__
 from .errors import ConfigError, MeshingError
 
@@ -181,6 +180,15 @@ def _stimulation(spec: Mapping[str, Any], channels_present: Sequence[int]):
     return Stimulation(active=active, return_to=spec.get("return_to", "ground"))
 
 
+def _electrode_surface(implanted):
+    """The placed array as the mesher's multi-body surface."""
+    from .volume.surfaces import ElectrodeSurface
+
+    return ElectrodeSurface(points=implanted.placement.points, faces=implanted.mesh.faces,
+                            face_bodies=implanted.mesh.face_bodies,
+                            contact_channel=implanted.mesh.contact_channel)
+
+
 def _insert_with_margin(insert_array, cochlea, config: GenerateConfig, model, model_path):
     """Insert with the configured fluid film between array and wall, thinner where the
     scala tympani is too narrow for it (down to the insertion's own 0.01 mm)."""
@@ -211,7 +219,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
     from .ssm import default_model, default_model_path, load_shape_model
     from .volume.mesher import MeshingOptions, mesh_model
     from .volume.quality import quality_report, tetrahedron_quality
-    from .volume.surfaces import ElectrodeSurface, ModelSurfaces, SoupOptions
+    from .volume.surfaces import ModelSurfaces, SoupOptions
 
     say = progress or (lambda stage: None)
     timing: dict[str, float] = {}
@@ -249,9 +257,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
 
     say("volume mesh")
     t = time.perf_counter()
-    es = ElectrodeSurface(points=implanted.placement.points, faces=implanted.mesh.faces,
-                          face_bodies=implanted.mesh.face_bodies,
-                          contact_channel=implanted.mesh.contact_channel)
+    es = _electrode_surface(implanted)
     options = MeshingOptions(soup=SoupOptions(box_margin=config.box_margin_mm), quality=tetrahedron_quality)
     # The array leaves through the basal end of the duct; the mesher lets it through the
     # region named "round_window". The anatomical round window is the scala tympani half of
@@ -269,9 +275,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
             implanted = insert_array(cochlea, config.electrode, depth_mm=depth0 + shift,
                                      insertion=config.insertion, model=model, model_path=model_path,
                                      wall_margin_mm=implanted.metadata["wall_margin_mm"])
-            es = ElectrodeSurface(points=implanted.placement.points, faces=implanted.mesh.faces,
-                                  face_bodies=implanted.mesh.face_bodies,
-                                  contact_channel=implanted.mesh.contact_channel)
+            es = _electrode_surface(implanted)
         try:
             result = mesh_model(ModelSurfaces(cochlea=lumen_for_mesh, electrode=es), options)
             break
@@ -348,9 +352,7 @@ def generate(config: GenerateConfig, out: str | os.PathLike, *, pictures: bool =
     say = progress or (lambda stage: None)
     say("export")
     t = time.perf_counter()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-tmp-", dir=out.parent))
-    try:
+    with staged_dir(out) as tmp:
         for fmt in config.formats:
             opts = {"msh_version": config.msh_version} if fmt == "msh" else {}
             write(tmp / FORMATS[fmt], res.mesh, format=fmt, materials=res.materials,
@@ -376,14 +378,6 @@ def generate(config: GenerateConfig, out: str | os.PathLike, *, pictures: bool =
             from .render.report import write_report_html
 
             write_report_html(tmp, summary)
-        out.mkdir(exist_ok=True)
-        for item in tmp.iterdir():
-            dest = out / item.name
-            if dest.is_dir():
-                shutil.rmtree(dest)
-            os.replace(item, dest)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return dataclasses.replace(res, summary=summary)
 
 

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 from rich.console import Console
 
+from .._files import staged_dir as _staged_dir
+from .._files import staged_files  # noqa: F401  (re-exported for the commands)
 from ..errors import ConfigError
 
 console = Console(stderr=False, highlight=False)
@@ -49,39 +47,6 @@ def write_json(path: Path, data: Any) -> None:
     path.write_text(json.dumps(to_jsonable(data), indent=2) + "\n")
 
 
-@contextmanager
-def staged_files(*targets: Path) -> Iterator[list[Path]]:
-    """Yield temporary paths for ``targets`` (in a temp folder beside the first); on success
-    move each onto its target, on failure remove them all (no half-written output)."""
-    parent = targets[0].parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmpdir = Path(tempfile.mkdtemp(prefix=".cimodel-tmp-", dir=parent))
-    try:
-        staged = [tmpdir / t.name for t in targets]
-        yield staged
-        for s, t in zip(staged, targets):
-            if s.exists():
-                os.replace(s, t)
-    finally:
-        shutil.rmtree(tmpdir, ignore_errors=True)
-
-
-@contextmanager
-def staged_dir(target: Path) -> Iterator[Path]:
-    """Yield a temporary folder beside ``target``; on success its files replace those in
-    ``target`` (created if needed); on failure nothing in ``target`` changes."""
-    target = Path(target)
-    if target.exists() and not target.is_dir():
-        raise ConfigError(f"--out: expected a folder, got the file {str(target)!r}")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}-tmp-", dir=target.parent))
-    try:
-        yield tmpdir
-        target.mkdir(exist_ok=True)
-        for item in tmpdir.iterdir():
-            dest = target / item.name
-            if dest.is_dir() and not item.is_dir():
-                shutil.rmtree(dest)
-            os.replace(item, dest)
-    finally:
-        shutil.rmtree(tmpdir, ignore_errors=True)
+def staged_dir(target: Path):
+    """:func:`cimodel._files.staged_dir` naming the ``--out`` option in its error."""
+    return _staged_dir(target, name="--out")

@@ -105,13 +105,12 @@ class ImplantedArray:
     def surface(self) -> TriSurface:
         """The placed array's outer surface (regions ``silicone``, ``contact_k``)."""
         outer = self.mesh.outer_surface()
-        idx = self._outer_vertex_map()
+        idx = self._outer_vertex_map(outer)
         return outer.with_points(self.placement.points[idx])
 
-    def _outer_vertex_map(self) -> np.ndarray:
+    def _outer_vertex_map(self, outer: TriSurface) -> np.ndarray:
         # outer_surface() keeps the mesh's vertex numbering when it uses all vertices;
         # otherwise it renumbers: map back by coordinates of the straight mesh.
-        outer = self.mesh.outer_surface()
         if len(outer.points) == len(self.mesh.points):
             return np.arange(len(self.mesh.points))
         from scipy.spatial import cKDTree
