@@ -131,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", type=Path, default=Path("BENCHMARKS.md"))
     ap.add_argument("--only", default="", help="run only benchmarks whose name contains this")
+    ap.add_argument("--population", type=int, default=200,
+                    help="patients of the robustness batch (0: skip; about 4 s a patient on 2 cores)")
     args = ap.parse_args(argv)
     import cimodel
 
@@ -163,8 +165,61 @@ def main(argv: list[str] | None = None) -> int:
     ]
     for name, med, lo, hi, n, target, ok in rows:
         lines.append(f"| {name} | {_fmt(med)} | {_fmt(lo)} | {_fmt(hi)} | {n} | {target} | {ok} |")
+    if not args.only:
+        lines += _sections(args.population)
     args.out.write_text("\n".join(lines) + "\n")
     return 0
+
+
+def _sections(population: int) -> list[str]:
+    """The benchmarks that are tables rather than one timing: fit accuracy, simulation,
+    batch efficiency and robustness."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    from batch_bench import bench_batch, bench_robustness
+    from fit_bench import bench_fit
+    from simulate_bench import bench_simulate
+
+    out = ["", "## Simulation: `cimodel simulate` on the mean patient (all 12 contacts)", ""]
+    sim = bench_simulate()
+    out += [f"{sim['nodes']} nodes, {sim['tetrahedra']} tetrahedra, {sim['contacts']} contacts (target: ≤ 30 s).", "",
+            "| step | time |", "|---|---|",
+            f"| assembly | {sim['assembly_s']:.2f} s |", f"| preconditioner (pyamg) | {sim['preconditioner_s']:.2f} s |",
+            f"| CG, 12 contacts ({min(sim['cg_iterations'])}–{max(sim['cg_iterations'])} iterations each) | {sim['cg_s']:.2f} s |",
+            f"| solve in all | {sim['solve_s']:.2f} s |", f"| fibre response (100 fibres) | {sim['fiber_response_s']:.2f} s |",
+            f"| `simulate.run` with files and pictures | {sim['run_total_s']:.2f} s |",
+            f"| peak memory (ru_maxrss) | {sim['peak_rss_mb']:.0f} MB |",
+            f"| tracemalloc peak during the solve | {sim['tracemalloc_peak_solve_mb']:.0f} MB |"]
+    fit = bench_fit()
+    out += ["", "## Fitting: `cimodel fit --ct` on synthetic CTs (3 per voxel size)", "",
+            f"One CT fit at 0.3 mm voxels: {fit['fit_time_s']:.1f} s (target: ≤ 30 s). Error: symmetric surface "
+            "distance between the fitted and the true lumen (synthetic CT: an SSM instance, 60 HU noise, "
+            "PSF FWHM max(0.3 mm, 2 voxels), random pose up to 15° and 2 mm).", "",
+            "| voxel (mm) | mean (mm) | p95 (mm) | worst mean | worst p95 | fit time (s) |", "|---|---|---|---|---|---|"]
+    for r in fit["table"]:
+        out.append(f"| {r['voxel_mm']:.1f} | {r['mean_mm']:.3f} | {r['p95_mm']:.3f} | {r['worst_mean_mm']:.3f} | "
+                   f"{r['worst_p95_mm']:.3f} | {r['fit_time_s']:.1f} |")
+    b = bench_batch(4)
+    out += ["", "## Population runs: `cimodel batch`", "",
+            "The same 4 patients (full insertion, no fibres, vtu only, no pictures) with 1 and 2 local worker processes:", "",
+            "| workers | models/min | wall time |", "|---|---|---|",
+            f"| 1 | {b[1]['models_per_min']:.2f} | {b[1]['elapsed_s']:.0f} s |",
+            f"| 2 | {b[2]['models_per_min']:.2f} | {b[2]['elapsed_s']:.0f} s |", "",
+            f"Parallel efficiency at 2 workers: {100 * b['efficiency']:.0f} % (target: ≥ 80 %)."]
+    if population:
+        rb = bench_robustness(population)
+        out += ["", f"Robustness: {population} patients drawn within ±3 SD (batch seed 2018, full insertion, 2 workers): "
+                f"**{rb['done']} built, {rb['failed']} failed**, {rb['elapsed_s'] / 60:.1f} min "
+                f"({rb['models_per_min']:.1f} models/min).", ""]
+        for k, v in rb["errors"].items():
+            out.append(f"- {v} × {k}")
+        st = rb["stats"]
+        out += ["", "| quantity | mean ± SD | min | max |", "|---|---|---|---|"]
+        for name in ("trajectory_length_mm", "trajectory_turns", "depth_mm", "angular_depth_deg", "contacts_inside",
+                     "area_change_pct", "q_mean", "q_min", "q_p01", "time_s"):
+            if name in st:
+                v = st[name]
+                out.append(f"| {name} | {v['mean']:.3g} ± {v['std']:.2g} | {v['min']:.3g} | {v['max']:.3g} |")
+    return out
 
 
 def _fmt(t: float) -> str:

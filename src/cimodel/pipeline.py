@@ -43,6 +43,7 @@ DEFAULTS_SOURCES = {
     "wall_margin_mm": "0.06 mm of fluid between array and wall, the thinnest film the mesher fills with well-shaped tetrahedra (measured)",
     "formats": "msh, vtu, xdmf, inp: the formats FE solvers read",
     "msh_version": "4.1, gmsh's current format",
+    "from_fit": "none: a patient from --seed or --weights, or the mean",
 }
 
 
@@ -74,6 +75,10 @@ class GenerateConfig:
         Among :data:`FORMATS`.
     msh_version : float
         4.1 or 2.2.
+    from_fit : str, optional
+        A folder written by ``cimodel fit``: the patient's fitted mode weights (and shape
+        model). The model is built in the shape model's frame; ``summary.json["fit"]`` has
+        the pose that maps it onto the patient's image.
     """
 
     seed: int | None = None
@@ -91,10 +96,13 @@ class GenerateConfig:
     wall_margin_mm: float = 0.06
     formats: tuple[str, ...] = ("msh", "vtu", "xdmf", "inp")
     msh_version: float = 4.1
+    from_fit: str | None = None
 
     def __post_init__(self) -> None:
         if self.seed is not None and self.weights is not None:
             raise ConfigError("seed / weights: expected at most one of them, got both")
+        if self.from_fit is not None and (self.seed is not None or self.weights is not None):
+            raise ConfigError("from_fit: a fitted patient has its own weights; expected no seed or weights with it")
         if self.depth_mm is not None and self.contacts_out is not None:
             raise ConfigError("depth_mm / contacts_out: expected at most one of them, got both")
         if self.contacts_out is not None and self.contacts_out not in (1, 2, 3):
@@ -209,6 +217,18 @@ def _insert_with_margin(insert_array, cochlea, config: GenerateConfig, model, mo
     raise last
 
 
+def _trajectory_measures(implanted, cochlea) -> tuple[float, float]:
+    """Length (mm) and turns of the insertion trajectory inside the round window, as the
+    paper's Results report them (20.84 ± 1.64 mm, 1.80 ± 0.08 turns over 25 shapes)."""
+    from .insertion.placement import cochlear_angles
+
+    s = np.asarray(implanted.trajectory_s)
+    inside = np.asarray(implanted.trajectory)[s <= implanted.entry_s][::-1]  # window to tip
+    ang = cochlear_angles(inside, modiolar_axis=cochlea.modiolar_axis,
+                          round_window=cochlea.round_window_centre)
+    return float(implanted.entry_s), float((ang[-1] - ang[0]) / 360.0)
+
+
 def build_model(config: GenerateConfig, progress: Callable[[str], None] | None = None) -> GenerateResult:
     """Run every stage in memory (no files): patient, insertion, fibres, mesh, materials."""
     from .anatomy import measure_cochlea
@@ -227,11 +247,25 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
 
     say("shape model")
     t = time.perf_counter()
-    if config.model is None:
+    fit = None
+    model_file = config.model
+    if config.from_fit is not None:
+        from .fit import load_fit
+
+        fit = load_fit(config.from_fit)
+        if model_file is None and fit.model_path is not None:
+            model_file = fit.model_path
+    if model_file is None:
         model, model_path = default_model(), default_model_path()
     else:
-        model, model_path = load_shape_model(config.model), Path(config.model)
-    if config.seed is not None:
+        model, model_path = load_shape_model(model_file), Path(model_file)
+    if fit is not None:
+        if len(fit.weights) != model.n_modes:
+            raise ConfigError(
+                f"from_fit: the fit has {len(fit.weights)} mode weights, the shape model {model.n_modes}"
+            )
+        w = model.check_weights(fit.weights)
+    elif config.seed is not None:
         w = model.sample_weights(config.seed)
     else:
         w = model.check_weights(config.weights or ())
@@ -268,10 +302,9 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
     depth0 = implanted.measures["depth_mm"]
     for shift in (0.0, -0.03, -0.06, -0.09, -0.12):
         if shift:
-            # A ring of the array's mesh lies in the round-window plane: move the array by
-            # a few hundredths of a millimetre (no contact changes side: they are 0.4 mm
-            # long and at least half a pitch from the plane).
-            logger.info("array mesh ring in the round-window plane: depth moved by %.2f mm", shift)
+            # Move the array by a few hundredths of a millimetre (no contact changes side:
+            # they are 0.4 mm long and at least 0.6 mm from the plane).
+            logger.info("depth moved by %.2f mm", shift)
             implanted = insert_array(cochlea, config.electrode, depth_mm=depth0 + shift,
                                      insertion=config.insertion, model=model, model_path=model_path,
                                      wall_margin_mm=implanted.metadata["wall_margin_mm"])
@@ -280,8 +313,14 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
             result = mesh_model(ModelSurfaces(cochlea=lumen_for_mesh, electrode=es), options)
             break
         except MeshingError as exc:
-            if "round-window plane after snapping" not in str(exc) or shift == -0.12:
+            # Two failures a slightly different array position cures: a mesh ring in the
+            # round-window plane, and (rarely, about 1 case in 30) a few slivers the
+            # optimisers cannot fix where the cut array meets the cap.
+            retry = ("round-window plane after snapping" in str(exc)
+                     or "misses the thresholds" in str(exc))
+            if not retry or shift == -0.12:
                 raise
+            logger.info("meshing failed (%s); retrying with the array moved", exc)
     mesh, report = result.mesh, result.report
     timing["mesh"] = time.perf_counter() - t
 
@@ -306,6 +345,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
                             "surface_volume_mm3": float(report.enclosed_volume.get(name, np.nan)),
                             "volume_error_pct": 100.0 * float(report.volume_error.get(name, np.nan))}
     ins = implanted.measures
+    traj_len, traj_turns = _trajectory_measures(implanted, cochlea)
     summary = {
         "version": __version__,
         "synthetic": bool(model.metadata.get("synthetic", False)),
@@ -315,7 +355,9 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
         "config": config.as_dict(),
         "anatomy": {k: v for k, v in anatomy.as_dict().items()},
         "insertion": {**{k: ins[k] for k in INSERTION_KEYS}, "electrode": implanted.design.name,
-                      "mode": config.insertion, "channels_inside": ins["channels_inside"],
+                      "mode": config.insertion, "depth_adjusted_mm": float(shift),
+                      "trajectory_length_mm": traj_len, "trajectory_turns": traj_turns,
+                      "channels_inside": ins["channels_inside"],
                       "channels_outside": ins["channels_outside"],
                       "contacts_removed_with_cut": list(report.removed_contacts),
                       "channels_removed_with_cut": list(report.removed_channels)},
@@ -332,6 +374,10 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
         },
         "materials": materials.name,
         "stimulation": stimulation.to_dict(),
+        "fit": None if fit is None else {
+            "folder": str(config.from_fit), "kind": fit.kind, "mean_residual_mm": fit.mean_residual_mm,
+            "pose_model_to_image": np.asarray(fit.pose).tolist(),
+            "note": "the model is in the shape model's frame; this pose maps it onto the fitted image"},
         "timing_s": timing,
     }
     return GenerateResult(cochlea=cochlea, implanted=implanted, fibers=bundle, mesh=mesh, mesh_report=report,

@@ -19,7 +19,7 @@ def test_insert_writes_outputs(tmp_path):
     for key in ("depth_mm", "angular_depth_deg", "contacts_inside", "contacts_outside", "length_change_pct",
                 "area_change_pct_mean", "area_change_pct_std", "max_penetration_mm"):
         assert key in rec
-    assert rec["contacts_outside"] == 1 and rec["seed"] == 2 and rec["version"]
+    assert rec["contacts_outside"] == 2 and rec["seed"] == 2 and rec["version"]  # channel 12, a pair
     s = read_surface(out / "electrode.stl")
     assert len(s.faces) > 5000
     rows = list(csv.DictReader(open(out / "trajectory.csv")))

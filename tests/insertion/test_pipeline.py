@@ -107,7 +107,7 @@ def _check_patients(model, patients):
                 short += 1
                 continue
             mk = a.measures
-            assert mk["contacts_outside"] == k
+            assert len(mk["channels_outside"]) == k  # channels: a FLEX28 pair is one contact
             assert abs(mk["length_change_pct"]) <= 0.5
             assert abs(mk["area_change_pct_mean"]) <= 2.0
             assert mk["max_penetration_mm"] <= 0.05

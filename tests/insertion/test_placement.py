@@ -476,3 +476,22 @@ def test_penetration_is_the_deepest_point_and_ignores_face_orientation(sphere):
         assert abs(max_penetration(pts, surface) - expected) < SAG
         d = signed_distance(pts, surface)
         assert np.all(d[radii < 1.95] < 0)  # inside is negative
+
+
+def test_contacts_out_in_a_short_duct_goes_as_deep_as_it_can():
+    # contacts_out=1 asks for the window half-way between the last two contacts (16.75 mm);
+    # a duct 16.4 mm long still keeps the 11th contact 0.4 mm inside, so the array goes to
+    # the end of the duct with exactly one contact outside.
+    pts, _ = tube()
+    cl, cs = straight_centreline()
+    traj, entry_s = circle_trajectory(4.0, phi_tip=16.4 / 4.0)
+    assert np.isclose(entry_s, 16.4, atol=1e-6)
+    pl = place_array(pts, cl, cs, traj, entry_s=entry_s, contacts_out=1, contact_s=CONTACTS,
+                     modiolar_axis=Z_AXIS)
+    assert np.isclose(pl.depth_mm, entry_s)
+    assert pl.n_contacts_outside == 1
+    # 16.2 mm leaves the 11th contact's centre 0.2 mm inside: too close, refused.
+    traj, entry_s = circle_trajectory(4.0, phi_tip=16.2 / 4.0)
+    with pytest.raises(InsertionError, match=re.escape("contacts_out=1 (depth 16.75 mm) exceeds")):
+        place_array(pts, cl, cs, traj, entry_s=entry_s, contacts_out=1, contact_s=CONTACTS,
+                    modiolar_axis=Z_AXIS)

@@ -110,7 +110,7 @@ def test_cli_generate(tmp_path):
     assert main(["generate", "--seed", "4", "--contacts-out", "2", "--fibers", "10", "--formats", "vtu",
                  "--no-pictures", "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
-    assert s["seed"] == 4 and s["insertion"]["contacts_outside"] == 2
+    assert s["seed"] == 4 and s["insertion"]["channels_outside"] == [11, 12]
     assert (out / "mesh.vtu").is_file() and not (out / "mesh.msh").exists()
     _check_model(s, full=False)
 
@@ -141,3 +141,29 @@ def test_25_random_patients_full_and_partial():
         full = k is None and summary["insertion"]["contacts_outside"] == 0
         _check_model(summary, full=full)
     assert len(failures) <= 25, failures
+
+
+def test_generate_from_a_fit(tmp_path, capsys):
+    """`generate --from-fit` builds the fitted patient: its weights, its pose recorded."""
+    from cimodel.fit import fit_surface, write_fit
+    from cimodel.ssm import default_model
+
+    model = default_model()
+    w = np.zeros(model.n_modes)
+    w[:2] = [1.0, -0.5]
+    surface = model.instance(w).lumen
+    res = fit_surface(surface)
+    write_fit(tmp_path / "fit", res, data=surface, pictures=False)
+    out = tmp_path / "model"
+    assert main(["generate", "--from-fit", str(tmp_path / "fit"), "--fibers", "0", "--formats", "vtu",
+                 "--no-pictures", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    np.testing.assert_allclose(s["mode_weights"], res.weights)
+    np.testing.assert_allclose(s["mode_weights"][:2], [1.0, -0.5], atol=0.05)
+    np.testing.assert_allclose(s["fit"]["pose_model_to_image"], res.pose)
+    assert s["config"]["from_fit"] == str(tmp_path / "fit")
+    _check_model(s, full=s["insertion"]["contacts_outside"] == 0)
+    assert main(["generate", "--from-fit", str(tmp_path / "fit"), "--seed", "2", "--out", str(tmp_path / "x")]) == 1
+    assert main(["generate", "--from-fit", str(tmp_path / "nothing"), "--out", str(tmp_path / "x")]) == 1
+    assert "from_fit: expected a fit folder with fit.json" in capsys.readouterr().err.replace("\n", " ")
+    assert not (tmp_path / "x").exists()

@@ -20,12 +20,13 @@ def generate(
     weights: Optional[str] = typer.Option(None, "--weights", help="The patient's mode weights in SD units, comma-separated (default: the mean)."),
     electrode: Optional[str] = typer.Option(None, "--electrode", "-e", help="A built-in design or a design TOML file (default FLEX28)."),
     depth: Optional[float] = typer.Option(None, "--depth", help="Insertion depth inside the round window (mm); default: full insertion."),
-    contacts_out: Optional[int] = typer.Option(None, "--contacts-out", help="Partial insertion leaving 1, 2 or 3 basal contacts outside."),
+    contacts_out: Optional[int] = typer.Option(None, "--contacts-out", help="Partial insertion leaving 1, 2 or 3 basal contacts outside (channels: a FLEX28 pair is one)."),
     fibers: Optional[int] = typer.Option(None, "--fibers", help="Number of nerve fibres (default 100; 0 for none)."),
     formats: Optional[str] = typer.Option(None, "--formats", help="Mesh formats, comma-separated, from msh, vtu, xdmf, inp (default: all)."),
     config: Optional[Path] = typer.Option(None, "--config", help="A TOML file with any of the settings (the options above win)."),
     model_file: Optional[Path] = typer.Option(None, "--model", help="A shape-model file (.npz); default: the shipped model."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures", help="Write report.html with pictures."),
+    from_fit: Optional[Path] = typer.Option(None, "--from-fit", help="A folder written by 'cimodel fit': build that patient."),
 ) -> None:
     """Build a patient's finite-element model: mesh files, surfaces, fibres, materials, summary, report."""
     from ..pipeline import GenerateConfig
@@ -40,11 +41,14 @@ def generate(
         "fibers": fibers,
         "formats": tuple(f for f in formats.split(",") if f.strip()) if formats is not None else None,
         "model": str(model_file) if model_file is not None else None,
+        "from_fit": str(from_fit) if from_fit is not None else None,
     }
     if contacts_out is not None and contacts_out not in (1, 2, 3):
         raise ConfigError(f"--contacts-out: expected 1, 2 or 3, got {contacts_out}")
     if seed is not None and weights is not None:
         raise ConfigError("--seed / --weights: expected at most one of them, got both")
+    if from_fit is not None and (seed is not None or weights is not None):
+        raise ConfigError("--from-fit: a fitted patient has its own weights; expected no --seed or --weights with it")
     if config is not None:
         cfg = GenerateConfig.from_toml(config, **over)
     else:
@@ -63,5 +67,5 @@ def generate(
     console.print(
         f"{s['mesh']['tetrahedra']} tetrahedra, {len(s['mesh']['labels'])} labels, Q_tet mean {q['mean']:.3f} "
         f"min {q['min']:.3f} p01 {q['p01']:.3f}; depth {s['insertion']['depth_mm']:.1f} mm, "
-        f"{s['insertion']['contacts_outside']} contacts outside; {s['timing_s']['total']:.1f} s -> {out}"
+        f"{len(s['insertion']['channels_outside'])} contacts (channels) outside; {s['timing_s']['total']:.1f} s -> {out}"
     )

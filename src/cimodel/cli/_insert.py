@@ -21,7 +21,7 @@ def insert(
     weights: Optional[str] = typer.Option(None, "--weights", help="The patient's mode weights in SD units, comma-separated (default: the mean)."),
     electrode: str = typer.Option("FLEX28", "--electrode", "-e", help="A built-in design (see `cimodel electrode list`) or a design TOML file."),
     depth: Optional[float] = typer.Option(None, "--depth", help="Insertion depth inside the round window (mm); default: full insertion."),
-    contacts_out: Optional[int] = typer.Option(None, "--contacts-out", help="Partial insertion leaving 1, 2 or 3 basal contacts outside."),
+    contacts_out: Optional[int] = typer.Option(None, "--contacts-out", help="Partial insertion leaving 1, 2 or 3 basal contacts outside (channels: a FLEX28 pair is one)."),
     insertion: str = typer.Option("reference", "--insertion", help="reference: the shape model's one-off insertion carried to the patient; simulate: run the insertion on this patient."),
     model_file: Optional[Path] = typer.Option(None, "--model", help="A shape model file (.npz); default: the shipped model."),
     youngs_modulus: Optional[float] = typer.Option(None, "--youngs-modulus", help="Young's modulus of the array (MPa) for the simulation (default 470, as the paper)."),

@@ -11,7 +11,7 @@ import typer
 
 from .._version import __version__
 from ..errors import CimodelError
-from . import _anatomy, _electrode, _generate, _insert, _ssm
+from . import _anatomy, _batch, _electrode, _fit, _generate, _insert, _simulate, _ssm
 from ._common import err_console
 
 # typer >= 0.20 vendors its own copy of click: catch the exceptions of both.
@@ -36,6 +36,9 @@ app.add_typer(_anatomy.app, name="anatomy")
 app.add_typer(_electrode.app, name="electrode")
 app.command("insert")(_insert.insert)
 app.command("generate")(_generate.generate)
+app.command("batch")(_batch.batch)
+app.command("fit")(_fit.fit)
+app.command("simulate")(_simulate.simulate)
 
 
 def _version(value: bool) -> None:

@@ -30,6 +30,7 @@ def build(
     samples: int = typer.Option(17, "--samples", "-n", help="Generator samples to train on (default 17, as the paper's 17 ears)."),
     seed: int = typer.Option(2018, "--seed", help="Seed of the generator samples (the shipped model uses 2018)."),
     shapes: Optional[Path] = typer.Option(None, "--shapes", help="Build from a folder of corresponded surfaces (STL, PLY or VTK) instead."),
+    segmentations: Optional[Path] = typer.Option(None, "--segmentations", help="Build from a folder of uncorresponded segmentations (surfaces or label images, any connectivity): correspondence by an SSM fit and a non-rigid refinement of the default model's lumen."),
     alignment: str = typer.Option("rigid", "--alignment", help="Procrustes alignment: rigid (keeps size) or similarity."),
     variance: float = typer.Option(0.995, "--variance", help="Share of the variance the kept modes explain."),
 ) -> None:
@@ -42,7 +43,13 @@ def build(
         raise ConfigError(f"--out: expected a file name ending in .npz, got {str(out)!r}")
     if samples < 3:
         raise ConfigError(f"--samples: expected at least 3, got {samples}")
-    if shapes is not None:
+    if shapes is not None and segmentations is not None:
+        raise ConfigError("--shapes / --segmentations: expected at most one of them, got both")
+    if segmentations is not None:
+        from ..ssm.correspondence import build_model_from_segmentations
+
+        model = build_model_from_segmentations(segmentations, alignment=alignment, variance_kept=variance)
+    elif shapes is not None:
         model = build_model_from_surfaces(shapes, alignment=alignment, variance_kept=variance)
     else:
         model = build_synthetic_model(samples, seed, alignment=alignment, variance_kept=variance)

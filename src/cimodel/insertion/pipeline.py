@@ -22,6 +22,7 @@ from ..errors import ConfigError, InsertionError
 from ..geometry.surface import TriSurface
 from .patient import clear_of_wall, from_section_coordinates, scala_tympani_lumen
 from .placement import (
+    CONTACT_CLEARANCE_MM,
     Placement,
     angular_insertion_depth,
     area_change,
@@ -238,7 +239,8 @@ def insert_array(
         insertion: the array's length less 1 mm (:data:`LEAD_OUTSIDE_MM`), or as deep as
         the patient's scala tympani allows.
     contacts_out : int, optional
-        Instead of a depth: leave this many basal contacts outside (partial insertion).
+        Instead of a depth: leave this many basal contacts (channels; a FLEX28 pair is one)
+        outside, a partial insertion (see :func:`channels_out_depth`).
     insertion : {"reference", "simulate"}
         ``"reference"`` (default): the trajectory simulated once on the shape model's mean,
         carried here through the model's correspondence. ``"simulate"``: run the mechanical
@@ -301,11 +303,11 @@ def insert_array(
         depth = min(entry_s, design.length_mm - LEAD_OUTSIDE_MM)
     axis = cochlea.modiolar_axis
     t2 = time.perf_counter()
+    if contacts_out:
+        depth = channels_out_depth(mesh.contact_s, mesh.contact_channel, int(contacts_out), entry_s)
     placement = place_array(
         mesh.points, mesh.centreline, mesh.centreline_s, traj, entry_s=entry_s,
-        depth_mm=depth if contacts_out is None else None,
-        contacts_out=contacts_out if contacts_out else None,
-        contact_s=mesh.contact_s, orientation=orientation, modiolar_axis=axis,
+        depth_mm=depth, contact_s=mesh.contact_s, orientation=orientation, modiolar_axis=axis,
     )
     timings["placement_s"] = time.perf_counter() - t2
     measures = _measures(cochlea, mesh, placement)
@@ -317,6 +319,48 @@ def insert_array(
         metadata={"cimodel_version": __version__, "timings": timings, "wall_margin_mm": wall_margin_mm,
                   "synthetic": bool(cochlea.metadata.get("synthetic", False))},
     )
+
+
+def channels_out_depth(contact_s: np.ndarray, contact_channel: np.ndarray, k: int, entry_s: float) -> float:
+    """Depth (mm) that leaves the ``k`` most basal electrode contacts outside.
+
+    A contact here is an electrical contact, a channel, as the volume model labels them
+    (``contact_1`` … ``contact_12``): the two surfaces of a FLEX28 pair count as one. This
+    matches the paper's figures (FLEX28, full insertion to 3 contacts out: "23 and 18 mm";
+    3 channels out is 18.75 mm, 3 single surfaces out would be 21.9 mm). The round window
+    lies half-way between the last channel inside and the first outside; where the duct is
+    shorter, at the duct's end, if the last channel inside still clears the window by
+    :data:`CONTACT_CLEARANCE_MM`.
+
+    Parameters
+    ----------
+    contact_s : (c,) float, mm
+        Arc length of every contact surface from the tip.
+    contact_channel : (c,) int
+        Its channel (1 = most apical).
+    k : int
+        Channels to leave outside, 1 ≤ k < the number of channels.
+    entry_s : float, mm
+        Depth available along the trajectory.
+    """
+    s = np.asarray(contact_s, dtype=float)
+    ch = np.asarray(contact_channel, dtype=int)
+    n = int(ch.max())
+    if not 1 <= k < n:
+        raise ConfigError(f"contacts_out: expected 1 … {n - 1} (the array has {n} channels), got {k}")
+    inner = float(s[ch <= n - k].max())  # most basal surface of the last channel inside
+    outer = float(s[ch > n - k].min())   # most apical surface of the first channel outside
+    depth = 0.5 * (inner + outer)
+    if depth > entry_s:
+        if entry_s < inner + CONTACT_CLEARANCE_MM:
+            raise InsertionError(
+                f"contacts_out={k} (depth {depth:.4g} mm) exceeds the insertion depth available along "
+                f"the trajectory: {entry_s:.4g} mm from the round window (entry_s); this cochlea is too "
+                f"short to keep channel {n - k} inside"
+            )
+        logger.info("contacts_out=%d: depth %.3f mm (the duct's end) instead of %.3f mm", k, entry_s, depth)
+        depth = float(entry_s)
+    return depth
 
 
 def _measures(cochlea: Cochlea, mesh: ElectrodeMesh, placement: Placement) -> dict[str, Any]:

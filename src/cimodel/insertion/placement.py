@@ -68,6 +68,10 @@ logger = logging.getLogger(__name__)
 
 #: Tolerance (mm) when comparing a requested depth with what the trajectory offers.
 _DEPTH_TOL_MM = 1e-9
+#: How far the last contact inside (its centre) must be from the round window when a short
+#: duct limits a partial insertion: half a 0.4 mm contact and 0.1 mm. (Half-way between the
+#: two contacts of a FLEX28 pair, 0.65 mm apart, the default leaves 0.325 mm.)
+CONTACT_CLEARANCE_MM = 0.3
 
 
 def _show(value: object) -> str:
@@ -249,8 +253,16 @@ def _choose_depth(
                     f"coincide at {inner:.6g} mm, so contacts_out={kout} cannot be met"
                 )
             # The round window half-way between the last inside and the first outside
-            # contact: a margin of half a contact pitch on both sides.
+            # contact: a margin of half a contact pitch on both sides. Where the duct is
+            # shorter than that, as deep as it goes, if the last contact inside is still
+            # clear of the round window by CONTACT_CLEARANCE_MM.
             depth = 0.5 * (inner + outer)
+            if depth > entry_s and entry_s >= inner + CONTACT_CLEARANCE_MM:
+                logger.info(
+                    "contacts_out=%d: depth %.3f mm (the trajectory's end) instead of %.3f mm",
+                    kout, entry_s, depth,
+                )
+                depth = entry_s
         what = f"contacts_out={kout} (depth {depth:.6g} mm)"
     else:
         depth = full

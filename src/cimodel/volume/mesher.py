@@ -9,7 +9,9 @@ The route: every interface of the soup (:func:`~cimodel.volume.surfaces.build_su
 becomes one discrete gmsh surface, shared by the two bodies it separates, so the interfaces
 conform by construction. Each body is a geo volume bounded by surface loops of those
 discrete surfaces (one loop per shell; the first is the outer one). gmsh's HXT algorithm
-fills them, single-threaded (bit-reproducible), with the default optimiser on. The input
+fills them, single-threaded, with the default optimiser on, in a fresh process (HXT's
+result depends on the memory layout of the process that runs it; a fresh process makes it
+bit-reproducible). The input
 triangles are kept as they are, so they set the element size near every surface; inside,
 the size grows towards ``bone_size`` (HXT grading, optionally a size field).
 
@@ -139,6 +141,10 @@ class MeshingOptions:
         thresholds and the report (default: :data:`QUALITY_MEASURE`). The thresholds'
         defaults are the values the paper reports for its eq. 6 measure; the edge-based
         default measure is stricter (see the notes of :func:`mesh_soup`).
+    isolate : bool
+        Run gmsh in a fresh process (default), so that the same soup gives the same mesh
+        whatever the calling process did before (see :func:`_fill_isolated`). False meshes
+        in this process (no process start, but the mesh may differ between processes).
     """
 
     soup: SoupOptions = field(default_factory=SoupOptions)
@@ -149,6 +155,7 @@ class MeshingOptions:
     optimizers: tuple[str, ...] = ("Relocate3D", "", "Netgen")
     volume_tolerance: float = 0.01
     quality: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+    isolate: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.soup, SoupOptions):
@@ -387,6 +394,129 @@ def _set_size_fields(gmsh, opt: MeshingOptions, inner_tags: list[int], contact_t
         f.setAsBackgroundMesh(mn)
 
 
+def fill_volumes(task: Mapping) -> dict:
+    """Fill the bodies of a surface soup with HXT tetrahedra, in this process.
+
+    ``task``: ``points`` (n, 3), ``patches`` {tag: (key, oriented faces (k, 3))},
+    ``shells`` {instance: [[tags], ...]}, ``instances``, ``options`` (MeshingOptions).
+    Returns the nodes, tetrahedra, owner volume of each, the optimiser passes run, the
+    quality stats, the timings and the gmsh version.
+    """
+    import gmsh as _gmsh_module
+
+    opt = task["options"]
+    points_in = task["points"]
+    patches = task["patches"]
+    shells = task["shells"]
+    instances = task["instances"]
+    qfun = opt.quality_function
+    passes: list[str] = []
+    timings: dict[str, float] = {}
+    with _gmsh_session() as gmsh:
+        gmsh.model.add("cimodel_volume")
+        try:
+            t0 = time.perf_counter()
+            owned = np.zeros(len(points_in), dtype=bool)
+            for tag, (_key, f) in patches.items():
+                gmsh.model.addDiscreteEntity(2, tag)
+                nodes = np.unique(f)
+                new = nodes[~owned[nodes]]
+                owned[new] = True
+                if len(new):
+                    gmsh.model.mesh.addNodes(
+                        2, tag, (new + 1).tolist(), points_in[new].ravel().tolist()
+                    )
+                gmsh.model.mesh.addElementsByType(tag, 2, [], (f + 1).ravel().tolist())
+            geo = gmsh.model.geo
+            for inst in instances:
+                loops = [geo.addSurfaceLoop(tags) for tags in shells[inst]]
+                geo.addVolume(loops, inst)
+            geo.synchronize()
+            gmsh.option.setNumber("Mesh.Algorithm3D", 10)
+            gmsh.option.setNumber("Mesh.Optimize", 1)
+            gmsh.option.setNumber("Mesh.MeshSizeMax", opt.soup.bone_size)
+            gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+            gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+            gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 1)
+            inner = [t for t, (key, _) in patches.items() if OUTSIDE not in key]
+            contacts = [t for t, (key, _) in patches.items() if key[0] >= 100]
+            _set_size_fields(gmsh, opt, inner, contacts)
+            timings["gmsh_build"] = time.perf_counter() - t0
+
+            t0 = time.perf_counter()
+            try:
+                gmsh.model.mesh.generate(3)
+            except Exception as exc:  # gmsh raises a bare Exception with its log line
+                raise MeshingError(f"gmsh volume meshing failed: {exc}") from exc
+            timings["generate"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            points, tets, owner = _read_tets(gmsh, instances)
+            stats = _stats(points, tets, qfun)
+            timings["read_check"] = time.perf_counter() - t0
+            logger.info("HXT mesh: %d tets, quality %s", len(tets), stats)
+            for method in opt.optimizers:
+                if stats.meets(opt.thresholds):
+                    break
+                t0 = time.perf_counter()
+                gmsh.model.mesh.optimize(method)
+                passes.append(method or "default")
+                points, tets, owner = _read_tets(gmsh, instances)
+                stats = _stats(points, tets, qfun)
+                timings[f"optimize_{method or 'default'}"] = time.perf_counter() - t0
+                logger.info("after optimize(%r): quality %s", method, stats)
+        finally:
+            gmsh.model.remove()
+    return {"points": points, "tets": tets, "owner": owner, "passes": passes, "stats": stats,
+            "timings": timings, "gmsh_version": getattr(_gmsh_module, "__version__", "?")}
+
+
+def _fill_isolated(task: Mapping) -> dict:
+    """:func:`fill_volumes` in a fresh Python process with a minimal environment.
+
+    gmsh's HXT depends on where its objects lie in memory (the same input meshed in two
+    processes whose heaps differ gives meshes that differ in a few hundred tetrahedra), so
+    a mesh made inside a long-lived process depends on what the process did before. A
+    fresh process that only reads the task and meshes it has the same heap every time:
+    the same soup gives the same mesh, bit for bit, in a CLI run, a worker process or a
+    Dask worker. It costs about half a second.
+    """
+    import os
+    import pickle
+    import subprocess
+    import sys
+    import tempfile
+
+    env = {"PYTHONHASHSEED": "0", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+           "MKL_NUM_THREADS": "1", "LC_ALL": "C"}
+    for k in ("PATH", "LD_LIBRARY_PATH", "PYTHONPATH"):
+        if k in os.environ:
+            env[k] = os.environ[k]
+    q = task["options"].quality
+    if q is not None and not str(getattr(q, "__module__", "")).startswith("cimodel."):
+        # A caller's own quality function may not be importable in a fresh process.
+        logger.debug("meshing in this process: quality function %r is not cimodel's", q)
+        return fill_volumes(task)
+    try:
+        payload = pickle.dumps(dict(task), protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, AttributeError, TypeError) as exc:
+        logger.warning("meshing in this process: the options cannot be sent to another (%s)", exc)
+        return fill_volumes(task)
+    with tempfile.TemporaryDirectory(prefix="cimodel-fill-") as tmp:
+        src, dst = os.path.join(tmp, "task.pkl"), os.path.join(tmp, "result.pkl")
+        with open(src, "wb") as fh:
+            fh.write(payload)
+        proc = subprocess.run([sys.executable, "-m", "cimodel.volume._fill_process", src, dst],
+                              env=env, capture_output=True, text=True, cwd=tmp)
+        if proc.returncode != 0 or not os.path.exists(dst):
+            tail = (proc.stderr or "").strip().splitlines()[-3:]
+            raise MeshingError(f"the meshing process failed (exit {proc.returncode}): {' | '.join(tail)}")
+        with open(dst, "rb") as fh:
+            out = pickle.load(fh)
+    if isinstance(out, BaseException):
+        raise out
+    return out
+
+
 def mesh_soup(soup: SurfaceSoup, options: MeshingOptions | None = None) -> MeshResult:
     """Fill a surface soup with labelled tetrahedra.
 
@@ -431,68 +561,19 @@ def mesh_soup(soup: SurfaceSoup, options: MeshingOptions | None = None) -> MeshR
     patches = {i + 1: (key, idx) for i, (key, idx) in enumerate(sorted(raw.items()))}
     instances = soup.instances
     shells = {inst: _shells(soup, patches, inst) for inst in instances}
-    passes: list[str] = []
+    patch_faces = {}
+    for tag, (key, idx) in patches.items():
+        f = soup.faces[idx].copy()
+        flip = soup.sides[idx, 0] != key[0]
+        f[flip] = f[flip][:, ::-1]
+        patch_faces[tag] = (key, f)
+    task = {"points": soup.points, "patches": patch_faces, "shells": shells,
+            "instances": list(instances), "options": opt}
     qfun = opt.quality_function
-    import gmsh as _gmsh_module
-
-    with _gmsh_session() as gmsh:
-        gmsh.model.add("cimodel_volume")
-        try:
-            t0 = time.perf_counter()
-            owned = np.zeros(len(soup.points), dtype=bool)
-            for tag, (key, idx) in patches.items():
-                f = soup.faces[idx].copy()
-                flip = soup.sides[idx, 0] != key[0]
-                f[flip] = f[flip][:, ::-1]
-                gmsh.model.addDiscreteEntity(2, tag)
-                nodes = np.unique(f)
-                new = nodes[~owned[nodes]]
-                owned[new] = True
-                if len(new):
-                    gmsh.model.mesh.addNodes(
-                        2, tag, (new + 1).tolist(), soup.points[new].ravel().tolist()
-                    )
-                gmsh.model.mesh.addElementsByType(tag, 2, [], (f + 1).ravel().tolist())
-            geo = gmsh.model.geo
-            for inst in instances:
-                loops = [geo.addSurfaceLoop(tags) for tags in shells[inst]]
-                geo.addVolume(loops, inst)
-            geo.synchronize()
-            gmsh.option.setNumber("Mesh.Algorithm3D", 10)
-            gmsh.option.setNumber("Mesh.Optimize", 1)
-            gmsh.option.setNumber("Mesh.MeshSizeMax", opt.soup.bone_size)
-            gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-            gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-            gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 1)
-            inner = [t for t, (key, _) in patches.items() if OUTSIDE not in key]
-            contacts = [t for t, (key, _) in patches.items() if key[0] >= 100]
-            _set_size_fields(gmsh, opt, inner, contacts)
-            timings["gmsh_build"] = time.perf_counter() - t0
-
-            t0 = time.perf_counter()
-            try:
-                gmsh.model.mesh.generate(3)
-            except Exception as exc:  # gmsh raises a bare Exception with its log line
-                raise MeshingError(f"gmsh volume meshing failed: {exc}") from exc
-            timings["generate"] = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            points, tets, owner = _read_tets(gmsh, instances)
-            stats = _stats(points, tets, qfun)
-            timings["read_check"] = time.perf_counter() - t0
-            logger.info("HXT mesh: %d tets, quality %s", len(tets), stats)
-            for method in opt.optimizers:
-                if stats.meets(opt.thresholds):
-                    break
-                t0 = time.perf_counter()
-                gmsh.model.mesh.optimize(method)
-                passes.append(method or "default")
-                points, tets, owner = _read_tets(gmsh, instances)
-                stats = _stats(points, tets, qfun)
-                timings[f"optimize_{method or 'default'}"] = time.perf_counter() - t0
-                logger.info("after optimize(%r): quality %s", method, stats)
-        finally:
-            gmsh.model.remove()
-    gmsh_version = getattr(_gmsh_module, "__version__", "?")
+    out = _fill_isolated(task) if opt.isolate else fill_volumes(task)
+    points, tets, owner = out["points"], out["tets"], out["owner"]
+    passes, gmsh_version = out["passes"], out["gmsh_version"]
+    timings.update(out["timings"])
 
     t0 = time.perf_counter()
     # positive orientation (TetMesh convention)

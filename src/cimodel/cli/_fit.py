@@ -1,0 +1,72 @@
+"""``cimodel fit``: the shape model fitted to a patient's CT or segmented surface."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ..errors import ConfigError
+from ._common import console
+
+
+def _numbers(text: Optional[str], option: str, n: int) -> Optional[list[float]]:
+    if text is None:
+        return None
+    try:
+        vals = [float(t) for t in text.split(",") if t.strip() != ""]
+    except ValueError as exc:
+        raise ConfigError(f"{option}: expected {n} comma-separated numbers (mm), got {text!r}") from exc
+    if len(vals) != n:
+        raise ConfigError(f"{option}: expected {n} comma-separated numbers (mm), got {len(vals)} in {text!r}")
+    return vals
+
+
+def fit(
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder (created; its files are replaced)."),
+    ct: Optional[Path] = typer.Option(None, "--ct", help="A CT: NIfTI (.nii, .nii.gz), NRRD, MetaImage (.mha, .mhd) or a DICOM series folder."),
+    surface: Optional[Path] = typer.Option(None, "--surface", help="A segmented surface of a cochlea or a scala tympani (STL, PLY, VTK, OBJ)."),
+    seed_point: Optional[str] = typer.Option(None, "--seed-point", help="CT only: a physical point x,y,z (mm) in or near the cochlea."),
+    box: Optional[str] = typer.Option(None, "--box", help="CT only: search in the physical box x0,y0,z0,x1,y1,z1 (mm)."),
+    spacing: Optional[str] = typer.Option(None, "--spacing", help="CT only: override the voxel sizes sx,sy,sz (mm)."),
+    kind: str = typer.Option("auto", "--kind", help="Surface only: auto, lumen (the whole cochlea) or scala_tympani."),
+    allow_open: bool = typer.Option(False, "--allow-open", help="Surface only: fit an open (partial) surface."),
+    mirror: bool = typer.Option(False, "--mirror", help="Surface only: also try mirrored poses (a left ear; the pose then has det -1)."),
+    model_file: Optional[Path] = typer.Option(None, "--model", help="A shape-model file (.npz); default: the shipped model."),
+    pictures: bool = typer.Option(True, "--pictures/--no-pictures", help="Write slices.png and report.html."),
+) -> None:
+    """Fit the shape model to a CT or a surface: cochlea.stl, fit.json, landmarks.json, report."""
+    from ..fit import fit_ct, fit_surface, read_image, write_fit
+    from ..io import read_surface
+    from ..ssm import default_model, load_shape_model
+
+    if (ct is None) == (surface is None):
+        raise ConfigError("--ct / --surface: expected exactly one of them, got "
+                          + ("both" if ct is not None else "neither"))
+    if surface is not None and (seed_point or box or spacing):
+        raise ConfigError("--seed-point / --box / --spacing: apply to --ct only, got them with --surface")
+    if ct is not None and (kind != "auto" or allow_open or mirror):
+        raise ConfigError("--kind / --allow-open / --mirror: apply to --surface only, got them with --ct")
+    model = default_model() if model_file is None else load_shape_model(model_file)
+    mpath = None if model_file is None else str(model_file.resolve())
+    if ct is not None:
+        image = read_image(ct, name="--ct")
+        res = fit_ct(image, model, seed_point=_numbers(seed_point, "--seed-point", 3),
+                     box=_numbers(box, "--box", 6), spacing=_numbers(spacing, "--spacing", 3),
+                     model_path=mpath, source=str(ct))
+        from ..fit.ct import check_image, crop_to_box
+
+        shown = check_image(image, spacing=_numbers(spacing, "--spacing", 3))
+        if box is not None:
+            shown = crop_to_box(shown, _numbers(box, "--box", 6))
+        write_fit(out, res, image=shown, pictures=pictures, model=model)
+    else:
+        data = read_surface(surface)
+        res = fit_surface(data, model, kind=kind, allow_open=allow_open, mirror=mirror, model_path=mpath)
+        res = res.with_info(surface_file=str(surface))
+        write_fit(out, res, data=data, pictures=pictures, model=model)
+    console.print(
+        f"{res.kind} fit: mean surface distance {res.mean_residual_mm:.3f} mm, p95 {res.p95_residual_mm:.3f} mm, "
+        f"{res.info['timings_s']['total']:.1f} s -> {out}"
+    )

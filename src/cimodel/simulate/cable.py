@@ -1,0 +1,183 @@
+"""An active cable model of the nerve fibres (Rattay 2001-like), the optional threshold model.
+
+Every compartment node of a fibre is treated as a node of Ranvier, the compartments between
+them as perfectly insulating myelinated internodes of length Δs (the fibre's compartment
+length). The reduced membrane voltage V (intracellular − extracellular − rest) obeys at node n
+
+    C dV_n/dt = G_a (V_{n−1} − 2V_n + V_{n+1}) + G_a (φ_{n−1} − 2φ_n + φ_{n+1}) − I_ion,n
+
+(sealed ends: one neighbour at each end), with G_a = π d² / (4 ρ_i Δs), C = c_m π d w and
+Hodgkin–Huxley kinetics scaled as Rattay (2001) does for the human peripheral axon: ten times
+the HH channel density (g_Na, g_K, g_L = 1200, 360, 3 mS/cm², anatomy.md) and twelve times
+faster gating (temperature factor 3^((29 − 6.3)/10) ≈ 12, as for a 29 °C fibre). The
+extracellular potential φ is the finite-element field at the nodes (V per A) times the pulse
+current: a charge-balanced biphasic pulse, cathodic first, ``phase_us`` per phase.
+
+Time stepping: the linear part (coupling, and the ionic conductances frozen over a step) is
+backward Euler, solved as one tridiagonal system per fibre (a batched Thomas algorithm over
+all fibres and stimuli at once); the gates use exponential Euler. dt = 1 µs resolves the
+fastest gating (τ_m/12 ≈ 10–20 µs); the coupling time constant C/G_a ≈ 2 µs is handled by
+the implicit step. A fibre fires when V exceeds 80 mV at any node within ``t_end_us``. The
+threshold is found by bisection on log(current), all fibres and stimuli together.
+
+Assumed (not from the paper): d = 1 µm and w = 1 µm node width (so the same nodal constant as
+the activating-function criterion, :mod:`cimodel.simulate.response`), c_m = 1 µF/cm²,
+ρ_i = 0.5 Ω·m (Rattay 2001), no soma, the same diameter along the whole fibre.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigError
+
+__all__ = ["CableParameters", "cable_thresholds"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CableParameters:
+    """Parameters of the active cable model (SI units unless named otherwise)."""
+
+    diameter_m: float = 1e-6
+    node_width_m: float = 1e-6
+    rho_i_ohm_m: float = 0.5
+    c_m_F_per_m2: float = 0.01
+    g_na_S_per_m2: float = 12000.0  # 1200 mS/cm²
+    g_k_S_per_m2: float = 3600.0  # 360 mS/cm²
+    g_l_S_per_m2: float = 30.0  # 3 mS/cm²
+    e_na_mV: float = 115.0  # reduced potentials of Hodgkin–Huxley (rest = 0)
+    e_k_mV: float = -12.0
+    e_l_mV: float = 10.6
+    kinetics_factor: float = 12.0
+    phase_us: float = 50.0
+    dt_us: float = 1.0
+    t_end_us: float = 400.0
+    spike_mV: float = 80.0
+
+
+def _rates(v_mV: np.ndarray):
+    """HH rate constants (1/ms) at reduced voltage v (mV)."""
+    v = v_mV
+    with np.errstate(divide="ignore", invalid="ignore"):
+        am = np.where(np.abs(25 - v) < 1e-6, 1.0, 0.1 * (25 - v) / np.expm1((25 - v) / 10))
+        an = np.where(np.abs(10 - v) < 1e-6, 0.1, 0.01 * (10 - v) / np.expm1((10 - v) / 10))
+    bm = 4 * np.exp(-v / 18)
+    ah = 0.07 * np.exp(-v / 20)
+    bh = 1 / (np.exp((30 - v) / 10) + 1)
+    bn = 0.125 * np.exp(-v / 80)
+    return am, bm, ah, bh, an, bn
+
+
+def _fires(unit: np.ndarray, valid: np.ndarray, ds_m: np.ndarray, current_a: np.ndarray,
+           p: CableParameters) -> np.ndarray:
+    """Whether each fibre of the batch fires: unit (B, C) V/A, current_a (B,) A."""
+    B, C = unit.shape
+    area = np.pi * p.diameter_m * p.node_width_m
+    cap = p.c_m_F_per_m2 * area
+    ga = (np.pi * p.diameter_m**2 / (4 * p.rho_i_ohm_m * ds_m))[:, None] * np.ones((1, C))  # (B, C)
+    # coupling to the right neighbour of node n (zero past the end of each fibre)
+    gr = np.where(valid[:, 1:] & valid[:, :-1], ga[:, :-1], 0.0)  # (B, C-1)
+    nb = np.zeros((B, C))
+    nb[:, :-1] += gr
+    nb[:, 1:] += gr
+    phi = np.where(valid, unit, 0.0)
+    lap_phi = -nb * phi
+    lap_phi[:, :-1] += gr * phi[:, 1:]
+    lap_phi[:, 1:] += gr * phi[:, :-1]  # Σ G (φ_neighbour − φ_n), V/A · S
+    gna, gk, gl = (g * area for g in (p.g_na_S_per_m2, p.g_k_S_per_m2, p.g_l_S_per_m2))
+    ena, ek, el = (e * 1e-3 for e in (p.e_na_mV, p.e_k_mV, p.e_l_mV))
+    v = np.zeros((B, C))
+    am, bm, ah, bh, an, bn = _rates(v * 1e3)
+    m, h, n = am / (am + bm), ah / (ah + bh), an / (an + bn)
+    dt = p.dt_us * 1e-6
+    steps = int(round(p.t_end_us / p.dt_us))
+    n_phase = int(round(p.phase_us / p.dt_us))
+    fired = np.zeros(B, dtype=bool)
+    k_dt = p.kinetics_factor * p.dt_us * 1e-3  # gating rates are per ms
+    off = -gr
+    for step in range(steps):
+        sign = -1.0 if step < n_phase else (1.0 if step < 2 * n_phase else 0.0)  # cathodic first
+        g_na, g_k = gna * m**3 * h, gk * n**4
+        diag = cap / dt + g_na + g_k + gl + nb
+        rhs = cap / dt * v + g_na * ena + g_k * ek + gl * el
+        if sign:
+            rhs = rhs + sign * current_a[:, None] * lap_phi
+        # batched Thomas algorithm: off-diagonals −gr, diagonal `diag`
+        cp = np.zeros((B, C - 1))
+        dp = np.zeros((B, C))
+        cp[:, 0] = off[:, 0] / diag[:, 0]
+        dp[:, 0] = rhs[:, 0] / diag[:, 0]
+        for i in range(1, C):
+            den = diag[:, i] - off[:, i - 1] * cp[:, i - 1]
+            if i < C - 1:
+                cp[:, i] = off[:, i] / den
+            dp[:, i] = (rhs[:, i] - off[:, i - 1] * dp[:, i - 1]) / den
+        v[:, -1] = dp[:, -1]
+        for i in range(C - 2, -1, -1):
+            v[:, i] = dp[:, i] - cp[:, i] * v[:, i + 1]
+        am, bm, ah, bh, an, bn = _rates(v * 1e3)
+        for x, a, b in ((m, am, bm), (h, ah, bh), (n, an, bn)):
+            s = a + b
+            x[:] = a / s + (x - a / s) * np.exp(-s * k_dt)
+        fired |= np.any(valid & (v > p.spike_mV * 1e-3), axis=1)
+    return fired
+
+
+def cable_thresholds(
+    unit_potentials: np.ndarray,
+    n_nodes: np.ndarray,
+    compartment_length_mm: np.ndarray,
+    *,
+    params: CableParameters | None = None,
+    lo_ma: float = 1e-3,
+    hi_ma: float = 10.0,
+    iterations: int = 10,
+) -> np.ndarray:
+    """Threshold currents ``(S, N)`` mA of the active cable model, by bisection.
+
+    Parameters
+    ----------
+    unit_potentials : (S, N, C) float64, V/A
+        Extracellular potential at the compartment nodes per ampere (NaN beyond ``n_nodes``).
+    n_nodes : (N,) int
+    compartment_length_mm : (N,) float, mm
+    params : CableParameters, optional
+    lo_ma, hi_ma : float
+        Bracket of the search (mA); fibres silent at ``hi_ma`` get ``inf``.
+    iterations : int
+        Bisection steps on log(current): the result is within a factor
+        ``(hi/lo)^(2^-iterations)`` (1.01 for the defaults).
+
+    Returns
+    -------
+    (S, N) float64, mA
+    """
+    p = params or CableParameters()
+    u = np.asarray(unit_potentials, dtype=np.float64)
+    if u.ndim != 3:
+        raise ConfigError(f"unit_potentials: expected an array of shape (S, N, C), got {u.shape}")
+    S, N, C = u.shape
+    if not 0 < lo_ma < hi_ma:
+        raise ConfigError(f"lo_ma, hi_ma: expected 0 < lo_ma < hi_ma, got {lo_ma!r}, {hi_ma!r}")
+    valid = np.broadcast_to(np.arange(C)[None, :] < np.asarray(n_nodes)[:, None], (S, N, C)).reshape(S * N, C)
+    unit = np.nan_to_num(u.reshape(S * N, C))
+    ds = np.broadcast_to(np.asarray(compartment_length_mm, dtype=np.float64) * 1e-3, (S, N)).reshape(-1)
+    lo = np.full(S * N, np.log(lo_ma * 1e-3))
+    hi = np.full(S * N, np.log(hi_ma * 1e-3))
+    reach = _fires(unit, valid, ds, np.exp(hi), p)
+    below = _fires(unit, valid, ds, np.exp(lo), p)
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        f = _fires(unit, valid, ds, np.exp(mid), p)
+        hi = np.where(f, mid, hi)
+        lo = np.where(f, lo, mid)
+    th = np.exp(hi) * 1e3
+    th = np.where(reach, th, np.inf)
+    th = np.where(below, lo_ma, th)
+    logger.info("cable model: %d fibres x %d stimuli, %d bisection steps", N, S, iterations)
+    return th.reshape(S, N)

@@ -1,0 +1,197 @@
+"""Pictures of a simulation (matplotlib, Agg, PNG): matrices, curves, the activating function, a slice."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .response import FiberResponse
+from .solver import Solution
+
+__all__ = [
+    "plot_transimpedance",
+    "plot_impedance",
+    "plot_spread",
+    "plot_activating_function",
+    "plot_potential_slice",
+    "contact_centroids",
+]
+
+_LABEL_COLOURS = {"bone": "#e8dcc0", "cochlea": "#6fa8dc", "silicone": "#9e9e9e"}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: str | os.PathLike) -> Path:
+    p = Path(path)
+    fig.savefig(p, dpi=120, bbox_inches="tight")
+    _plt().close(fig)
+    return p
+
+
+def contact_centroids(solution: Solution) -> np.ndarray:
+    """Centroid of the nodes of every solved contact ``(k, 3)`` mm."""
+    return np.stack([
+        solution.points[np.unique(solution.tets[solution.labels == lab])].mean(axis=0)
+        for lab in solution.contact_labels
+    ])
+
+
+def plot_transimpedance(solution: Solution, path: str | os.PathLike) -> Path:
+    """Heat map of the transimpedance matrix ``Z`` (Ω), values written in the cells."""
+    plt = _plt()
+    z = solution.transimpedance
+    ch = solution.channels
+    fig, ax = plt.subplots(figsize=(6.4, 5.4))
+    im = ax.imshow(z, cmap="viridis", origin="upper")
+    ax.set_xticks(range(len(ch)), [str(c) for c in ch])
+    ax.set_yticks(range(len(ch)), [str(c) for c in ch])
+    ax.set_xlabel("stimulating contact j (1 A)")
+    ax.set_ylabel("recording contact i")
+    if len(ch) <= 16:
+        for i in range(len(ch)):
+            for j in range(len(ch)):
+                ax.text(j, i, f"{z[i, j]:.0f}", ha="center", va="center", fontsize=6,
+                        color="white" if z[i, j] < 0.6 * z.max() else "black")
+    fig.colorbar(im, ax=ax, label="transimpedance Z[i, j] (Ω)")
+    ax.set_title("Transimpedance matrix (monopolar, floating contacts)")
+    return _save(fig, path)
+
+
+def plot_impedance(solution: Solution, path: str | os.PathLike) -> Path:
+    """Bar chart of the monopolar access impedance of every contact (Ω)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.bar([str(c) for c in solution.channels], solution.impedance, color="#3b78b0")
+    ax.set_xlabel("contact (1 = apical)")
+    ax.set_ylabel("impedance (Ω)")
+    ax.set_title("Access impedance to the far ground (no electrode–tissue interface)")
+    ax.grid(axis="y", alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_spread(response: FiberResponse, path: str | os.PathLike) -> Path:
+    """Spread of excitation: fraction of fibres activated against current, one curve per stimulus."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    cmap = plt.get_cmap("viridis")
+    n = len(response.stimuli)
+    for k, stim in enumerate(response.stimuli):
+        ax.semilogx(response.sweep_ma, 100 * response.fraction_activated[k],
+                    color=cmap(k / max(n - 1, 1)), label=stim.name.replace("contact_", "c"))
+    ax.set_xlabel("current (mA)")
+    ax.set_ylabel("fibres activated (%)")
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3, which="both")
+    if response.metadata.get("criterion") == "cable model":
+        ax.set_title("Spread of excitation (active cable model, biphasic pulse)")
+    else:
+        ax.set_title(f"Spread of excitation (AF criterion, {response.af_threshold * 1e3:.0f} mV/mm²)")
+    ax.legend(fontsize=6, ncol=2, loc="upper left")
+    return _save(fig, path)
+
+
+def plot_activating_function(response: FiberResponse, path: str | os.PathLike, stimulus: int = 0) -> Path:
+    """Activating function (fibre index × compartment) for one stimulus, cathodic phase."""
+    plt = _plt()
+    from matplotlib.colors import SymLogNorm
+
+    af = -np.asarray(response.activating_function[stimulus])  # cathodic phase: −I
+    vmax = float(np.nanmax(np.abs(af))) if np.isfinite(af).any() else 1.0
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.4), gridspec_kw={"width_ratios": [3, 1]})
+    im = axes[0].imshow(af.T, aspect="auto", origin="lower", cmap="RdBu_r",
+                        norm=SymLogNorm(linthresh=max(vmax * 1e-3, 1e-12), vmin=-vmax, vmax=vmax))
+    axes[0].set_xlabel("fibre (0 = base … apex)")
+    axes[0].set_ylabel("compartment (0 = organ of Corti)")
+    fig.colorbar(im, ax=axes[0], label="AF, cathodic phase (V/mm²)")
+    stim = response.stimuli[stimulus]
+    axes[0].set_title(f"Activating function, {stim.name}, {response.current_ma:g} mA")
+    axes[1].plot(response.threshold_ma[stimulus], np.arange(af.shape[0]), ".", ms=3, color="k")
+    axes[1].set_xscale("log")
+    axes[1].set_xlabel("threshold (mA)")
+    axes[1].set_ylabel("fibre")
+    axes[1].grid(alpha=0.3, which="both")
+    return _save(fig, path)
+
+
+def plot_potential_slice(
+    solution: Solution,
+    field_v: np.ndarray,
+    path: str | os.PathLike,
+    *,
+    origin: Sequence[float],
+    normal: Sequence[float],
+    title: str = "",
+    fibers=None,
+) -> Path:
+    """The labels and log10 |φ| on a plane cut through the mesh (pyvista slice, matplotlib plot).
+
+    Parameters
+    ----------
+    solution : Solution
+    field_v : (n,) float64, V
+        Nodal potential to show.
+    path : path-like
+    origin, normal : (3,) float
+        The plane (mm).
+    title : str
+    fibers : FiberBundle, optional
+        Fibre nodes within 0.3 mm of the plane are drawn as dots.
+    """
+    import pyvista as pv
+
+    from ..render.report import tet_grid
+
+    pv.OFF_SCREEN = True
+    plt = _plt()
+    from matplotlib.collections import PolyCollection
+    from matplotlib.colors import ListedColormap
+
+    grid = tet_grid(solution)
+    grid.point_data["phi"] = np.asarray(field_v)
+    sl = grid.slice(normal=tuple(normal), origin=tuple(origin)).triangulate()
+    nrm = np.asarray(normal, float) / np.linalg.norm(normal)
+    e1 = np.cross(nrm, [0.0, 0.0, 1.0] if abs(nrm[2]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(nrm, e1)
+    pts = np.asarray(sl.points) - np.asarray(origin, float)
+    uv = np.stack([pts @ e1, pts @ e2], axis=1)
+    tri = np.asarray(sl.faces).reshape(-1, 4)[:, 1:]
+    lab = np.asarray(sl.cell_data["label"])
+    phi = np.asarray(sl.point_data["phi"])
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5))
+    names = solution.label_names
+    ids = sorted(set(lab.tolist()))
+    cols = [_LABEL_COLOURS.get(names.get(i, ""), "#d4a017") for i in ids]
+    lab_index = np.searchsorted(ids, lab)
+    pc = PolyCollection(uv[tri], array=lab_index, cmap=ListedColormap(cols), edgecolors="none")
+    pc.set_clim(-0.5, len(ids) - 0.5)
+    axes[0].add_collection(pc)
+    axes[0].set_title("labels (blue: lumen, grey: silicone, gold: contacts)")
+    mag = np.log10(np.maximum(np.abs(phi), 1e-6))
+    tpc = axes[1].tripcolor(uv[:, 0], uv[:, 1], tri, mag, shading="gouraud", cmap="magma")
+    axes[1].tricontour(uv[:, 0], uv[:, 1], tri, mag, levels=12, colors="w", linewidths=0.4)
+    fig.colorbar(tpc, ax=axes[1], label="log10 |φ| (V)")
+    axes[1].set_title(title or "potential")
+    if fibers is not None:
+        fp = np.asarray(fibers.points).reshape(-1, 3)
+        fp = fp[np.isfinite(fp).all(axis=1)] - np.asarray(origin, float)
+        near = np.abs(fp @ nrm) < 0.3
+        for ax in axes:
+            ax.plot(fp[near] @ e1, fp[near] @ e2, ".", ms=1.5, color="#2e7d32")
+    for ax in axes:
+        ax.set_aspect("equal")
+        ax.autoscale_view()
+        ax.set_xlabel("mm")
+        ax.set_ylabel("mm")
+    return _save(fig, path)

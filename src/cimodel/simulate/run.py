@@ -1,0 +1,391 @@
+"""``simulate.run``: a model folder made by ``cimodel generate`` → ``DIR/simulation/``.
+
+Files written (atomically, :func:`cimodel._files.staged_dir`):
+
+* ``potential.vtu``: the mesh with one point array ``phi_<stimulus>`` (V) per active stimulus
+  at the given current, and the cell array ``label`` (ParaView);
+* ``fiber_potentials.csv``: ``fiber, node, x_mm, y_mm, z_mm`` and the potential (V) of every
+  compartment node per stimulus;
+* ``activating_function.csv``: the same layout, the activating function (V/mm²) at the given
+  current (positive = depolarised by the injected, anodic, current);
+* ``thresholds.csv``: per fibre its organ-of-Corti fraction, characteristic frequency and,
+  per stimulus, threshold (mA), exciting polarity and site (node);
+* ``spread_of_excitation.csv``: per sweep current (mA), the number of fibres activated per
+  stimulus;
+* ``simulation.json``: ``impedance_ohm`` (one per contact), ``transimpedance_ohm`` (the
+  contacts × contacts matrix), ``current_balance`` (out/in, per contact), the stimuli, solver
+  statistics, the criterion and its assumptions;
+* pictures: ``transimpedance.png``, ``impedance.png``, ``spread_of_excitation.png``,
+  ``activating_function.png`` (first stimulus), ``potential.png`` (a slice through the first
+  active contact).
+
+The transimpedance matrix needs every contact as a source, so every contact of the model is
+solved (one CG solve each, one assembly and one preconditioner for all); ``contacts`` only
+selects the stimuli whose fields and fibre responses are written.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .._files import staged_dir
+from .._validation import check_positive
+from .._version import __version__
+from ..errors import CimodelError, ConfigError
+from ..volume.mesh import TetMesh
+from .response import AF_THRESHOLD_V_PER_MM2, FiberResponse, Stimulus, fiber_response
+from .solver import DEFAULT_RTOL, Solution, contact_channels, solve
+
+__all__ = ["SimulationResult", "run", "parse_contacts", "parse_return", "load_model"]
+
+logger = logging.getLogger(__name__)
+
+_MESH_FILES = ("mesh.vtu", "mesh.msh", "mesh.xdmf")
+N_CHANNELS = 12
+
+
+@dataclass(frozen=True, repr=False)
+class SimulationResult:
+    """What :func:`run` computed and where it wrote it.
+
+    Attributes
+    ----------
+    folder : Path
+        ``DIR/simulation``.
+    solution : Solution
+        Unit-current fields of every contact of the model.
+    stimuli : tuple of Stimulus
+        The active stimuli.
+    response : FiberResponse or None
+        The fibre response (None when the model has no fibres).
+    summary : dict
+        The content of ``simulation.json``.
+    """
+
+    folder: Path
+    solution: Solution
+    stimuli: tuple
+    response: FiberResponse | None
+    summary: dict
+
+    def __repr__(self) -> str:
+        return f"SimulationResult(folder={str(self.folder)!r}, stimuli={[s.name for s in self.stimuli]})"
+
+
+def parse_contacts(value: Any, available: Sequence[int] | None = None) -> list[int] | None:
+    """``'all'``/None → None (all); ``'1,2,5'``, an int or a sequence → a list of channels.
+
+    Raises
+    ------
+    ConfigError
+        For a malformed value or a channel outside 1..12.
+    """
+    if value is None or (isinstance(value, str) and value.strip().lower() == "all"):
+        return None
+    try:
+        if isinstance(value, str):
+            items = [int(t.strip().removeprefix("contact_")) for t in value.split(",") if t.strip()]
+        elif isinstance(value, (int, np.integer)):
+            items = [int(value)]
+        else:
+            items = [int(v) for v in value]
+    except (TypeError, ValueError):
+        raise ConfigError(f"contacts: expected 'all' or channel numbers such as 1,2,5, got {value!r}") from None
+    if not items:
+        raise ConfigError(f"contacts: expected 'all' or at least one channel number, got {value!r}")
+    bad = [c for c in items if not 1 <= c <= N_CHANNELS]
+    if bad:
+        raise ConfigError(f"contacts: expected channel numbers in 1..{N_CHANNELS}, got {bad}")
+    if len(set(items)) != len(items):
+        raise ConfigError(f"contacts: expected distinct channel numbers, got {items}")
+    return items
+
+
+def parse_return(value: Any) -> int | str:
+    """``'ground'`` → ``'ground'``; ``'5'``/``'contact_5'``/5 → 5."""
+    if value is None or (isinstance(value, str) and value.strip().lower() == "ground"):
+        return "ground"
+    try:
+        k = int(str(value).strip().removeprefix("contact_"))
+    except ValueError:
+        raise ConfigError(f"return_to: expected 'ground' or a channel number, got {value!r}") from None
+    if not 1 <= k <= N_CHANNELS:
+        raise ConfigError(f"return_to: expected 'ground' or a channel in 1..{N_CHANNELS}, got {value!r}")
+    return k
+
+
+def load_model(model_dir: str | os.PathLike):
+    """Read mesh, materials and (if present) fibres of a folder made by ``cimodel generate``.
+
+    Returns
+    -------
+    (TetMesh, MaterialsFile, FiberBundle or None)
+
+    Raises
+    ------
+    ConfigError
+        If the folder, the mesh or ``materials.json`` is missing.
+    """
+    from ..export import read as read_mesh
+    from ..export.materials_json import read_materials_json
+    from ..fibers.io import read_fibers_csv, read_fibers_vtp
+
+    d = Path(model_dir)
+    if not d.is_dir():
+        raise ConfigError(f"model_dir: expected a folder made by 'cimodel generate', got {str(d)!r}")
+    mesh_file = next((d / f for f in _MESH_FILES if (d / f).is_file()), None)
+    if mesh_file is None:
+        raise ConfigError(f"model_dir: expected one of {list(_MESH_FILES)} in {str(d)!r}, found none")
+    if not (d / "materials.json").is_file():
+        raise ConfigError(f"model_dir: expected materials.json in {str(d)!r}, found none")
+    materials = read_materials_json(d / "materials.json")
+    mesh = read_mesh(mesh_file)
+    names = {v: k for k, v in materials.label_ids.items()}
+    if set(np.unique(mesh.labels).tolist()) <= set(names):
+        mesh = TetMesh(points=mesh.points, tets=mesh.tets, labels=mesh.labels, label_names=names)
+    fibers = None
+    if (d / "fibers.vtp").is_file():
+        fibers = read_fibers_vtp(d / "fibers.vtp")
+    elif (d / "fibers.csv").is_file():
+        fibers = read_fibers_csv(d / "fibers.csv")
+    else:
+        logger.warning("no fibers.vtp or fibers.csv in %s: fibre responses are skipped", d)
+    if fibers is not None and fibers.count == 0:
+        fibers = None
+    logger.info("read %s (%s), materials.json%s", mesh_file.name, mesh, "" if fibers is None else ", fibres")
+    return mesh, materials, fibers
+
+
+def run(
+    model_dir: str | os.PathLike,
+    *,
+    contacts: Any = "all",
+    current_ma: float = 0.1,
+    return_to: Any = "ground",
+    af_threshold: float = AF_THRESHOLD_V_PER_MM2,
+    sealed_ends: bool = False,
+    sweep_ma: np.ndarray | None = None,
+    af_labels: Sequence[str] | None = None,
+    threshold_model: str = "af",
+    pictures: bool = True,
+    rtol: float = DEFAULT_RTOL,
+) -> SimulationResult:
+    """Simulate a model folder and write ``model_dir/simulation/``.
+
+    Parameters
+    ----------
+    model_dir : path-like
+        A folder written by ``cimodel generate`` (mesh.vtu/.msh/.xdmf, materials.json,
+        fibers.vtp).
+    contacts : 'all', str, int or sequence of int
+        Active contacts (channels 1..12, 1 = apical), e.g. ``'1,6,12'``.
+    current_ma : float
+        Stimulus current (mA, > 0) for the written fields (default 0.1 mA = the 100 µA of
+        ``cimodel generate``'s default stimulation).
+    return_to : 'ground' or int
+        Monopolar (outer boundary) or bipolar return contact. With ``contacts='all'`` the
+        return contact is left out of the active ones.
+    af_threshold : float
+        Activating-function criterion (V/mm²), see :mod:`cimodel.simulate.response`.
+    sealed_ends : bool
+        Evaluate the activating function at fibre ends with the sealed-end form.
+    sweep_ma : (K,) float, optional
+        Spread-of-excitation currents (mA); default 41 log-spaced values in 0.01–2 mA.
+    af_labels : sequence of str, optional
+        Labels in which the activating function is evaluated (default: everywhere); see
+        :func:`cimodel.simulate.fiber_response`.
+    threshold_model : {'af', 'cable'}
+        Activating-function criterion (fast default) or the active cable model
+        (:mod:`cimodel.simulate.cable`, ~20 s more for 12 contacts × 100 fibres).
+    pictures : bool
+        Write the PNG pictures.
+    rtol : float
+        Conjugate-gradient tolerance.
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    ConfigError
+        For a folder without mesh or materials, an unknown contact, a contact not in the model,
+        a non-positive current, or a return contact equal to an active one.
+    """
+    t_start = time.perf_counter()
+    current = check_positive(current_ma, "current_ma", unit="mA")
+    chosen = parse_contacts(contacts)
+    ret = parse_return(return_to)
+    mesh, materials, fibers = load_model(model_dir)
+    present = list(contact_channels(mesh.label_names, mesh.labels))
+    if chosen is None:
+        active = [c for c in present if c != ret]
+        if ret != "ground" and ret in present:
+            logger.info("contacts='all' with return contact %d: it is left out of the active contacts", ret)
+    else:
+        missing = [c for c in chosen if c not in present]
+        if missing:
+            raise ConfigError(f"contacts: expected contacts of the model {present}, got {missing} (not in the mesh)")
+        active = chosen
+    if ret != "ground":
+        if ret not in present:
+            raise ConfigError(f"return_to: expected a contact of the model {present}, got {ret}")
+        if ret in active:
+            raise ConfigError(f"return_to: expected a contact other than the active ones {active}, got {ret}")
+    if not active:
+        raise ConfigError(f"contacts: expected at least one active contact, got none of {present}")
+    stimuli = tuple(Stimulus(c, ret) for c in active)
+
+    sol = solve(mesh, materials, rtol=rtol)
+    response = None
+    if fibers is not None:
+        response = fiber_response(sol, fibers, stimuli, current_ma=current, af_threshold=af_threshold,
+                                  sealed_ends=sealed_ends, sweep_ma=sweep_ma, af_labels=af_labels,
+                                  threshold_model=threshold_model)
+    target = Path(model_dir) / "simulation"
+    summary = _summary(model_dir, sol, stimuli, response, current, fibers)
+    # Stage the whole simulation/ folder (beside the model) so that a rerun replaces it as a
+    # whole: no stale pictures or tables of an earlier run stay behind.
+    with staged_dir(Path(model_dir), name="model_dir") as stage:
+        tmp = stage / "simulation"
+        tmp.mkdir()
+        _write_vtu(tmp / "potential.vtu", sol, stimuli, current)
+        if response is not None:
+            _write_fiber_tables(tmp, fibers, response)
+        if pictures:
+            _write_pictures(tmp, sol, stimuli, response, current, fibers)
+        summary["timing_s"]["total"] = time.perf_counter() - t_start
+        (tmp / "simulation.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    logger.info("wrote %s (%.1f s)", target, summary["timing_s"]["total"])
+    return SimulationResult(folder=target, solution=sol, stimuli=stimuli, response=response, summary=summary)
+
+
+def _summary(model_dir, sol: Solution, stimuli, response, current: float, fibers) -> dict:
+    names = [f"contact_{c}" for c in sol.channels]
+    z = sol.transimpedance
+    out: dict[str, Any] = {
+        "format": "cimodel-simulation",
+        "format_version": 1,
+        "cimodel_version": __version__,
+        "model_dir": str(Path(model_dir)),
+        "units": {"potential": "V", "current": "mA", "impedance": "ohm", "length": "mm",
+                  "activating_function": "V/mm^2"},
+        "formulation": "P1 FEM of -div(sigma grad phi) = 0; contacts equipotential (floating), "
+                       "outer boundary 0 V; CG + pyamg smoothed aggregation",
+        "mesh": {"nodes": int(len(sol.points)), "tetrahedra": int(len(sol.tets))},
+        "channels": sol.channels.tolist(),
+        "impedance_ohm": {n: float(v) for n, v in zip(names, sol.impedance)},
+        "transimpedance_ohm": {"rows": names, "columns": names, "matrix": z.tolist(),
+                               "symmetry_error": float(np.abs(z - z.T).max() / np.abs(z).max())},
+        "current_balance": {n: float(v) for n, v in zip(names, sol.current_balance)},
+        "current_mA": current,
+        "stimuli": [],
+        "solver": {"rtol": DEFAULT_RTOL, "iterations": sol.iterations.tolist()},
+        "timing_s": {k: float(v) for k, v in sol.timing_s.items()},
+        "synthetic": "materials of Mangado et al. 2018 Table 1; no electrode-tissue interface; "
+                     "fibres of the paper's B-spline construction",
+    }
+    for k, s in enumerate(stimuli):
+        zs = sol.stimulus_impedance(s.active, s.return_to)
+        entry: dict[str, Any] = {"name": s.name, "active": s.active, "return": s.return_to,
+                                 "impedance_ohm": zs, "voltage_V": zs * current * 1e-3}
+        if response is not None:
+            th = response.threshold_ma[k]
+            fin = np.isfinite(th)
+            entry["threshold_mA"] = {
+                "min": float(th[fin].min()) if fin.any() else None,
+                "median": float(np.median(th[fin])) if fin.any() else None,
+                "fiber_of_min": int(np.argmin(th)) if fin.any() else None,
+            }
+            entry["fibers_activated_at_current"] = int((th <= current).sum())
+        out["stimuli"].append(entry)
+    if response is not None:
+        out["fibers"] = {
+            "count": int(fibers.count),
+            "criterion": response.metadata["criterion"],
+            "af_threshold_V_per_mm2": response.af_threshold,
+            "sealed_ends": bool(response.metadata["sealed_ends"]),
+            "af_labels": response.metadata["af_labels"],
+            "nodes_per_label": dict(response.metadata["nodes_per_label"]),
+            "sweep_mA": response.sweep_ma.tolist(),
+            "cable_model": None if response.metadata["criterion"] != "cable model" else "Rattay 2001-like HH x10 density, x12 kinetics; "
+                           "biphasic cathodic-first pulse, 50 us/phase",
+        }
+    return out
+
+
+def _write_vtu(path: Path, sol: Solution, stimuli, current: float) -> None:
+    import meshio
+
+    data = {f"phi_{s.name}": sol.field(s.active, s.return_to) * current * 1e-3 for s in stimuli}
+    m = meshio.Mesh(np.asarray(sol.points), [("tetra", np.asarray(sol.tets))],
+                    point_data=data, cell_data={"label": [np.asarray(sol.labels)]})
+    try:
+        meshio.write(path, m, file_format="vtu")
+    except Exception as exc:  # meshio raises various types
+        raise CimodelError(f"writing {path.name} failed: {exc}") from exc
+
+
+def _write_fiber_tables(folder: Path, fibers, response: FiberResponse) -> None:
+    names = [s.name for s in response.stimuli]
+    n_fib, n_c = response.threshold_ma.shape[1], response.potentials.shape[2]
+    for fname, arr, unit in (("fiber_potentials.csv", response.potentials, "V"),
+                             ("activating_function.csv", response.activating_function, "V_per_mm2")):
+        with open(folder / fname, "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(["fiber", "node", "x_mm", "y_mm", "z_mm"] + [f"{n}_{unit}" for n in names])
+            for i in range(n_fib):
+                for j in range(int(fibers.n_nodes[i])):
+                    x = fibers.points[i, j]
+                    w.writerow([i, j, f"{x[0]:.6f}", f"{x[1]:.6f}", f"{x[2]:.6f}"]
+                               + [f"{v:.6e}" for v in arr[:, i, j]])
+    with open(folder / "thresholds.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        head = ["fiber", "oc_fraction", "cf_hz"]
+        for n in names:
+            head += [f"{n}_threshold_mA", f"{n}_polarity", f"{n}_peak_node"]
+        w.writerow(head)
+        for i in range(n_fib):
+            row = [i, f"{fibers.oc_fraction[i]:.6f}", f"{fibers.cf_hz[i]:.3f}"]
+            for k in range(len(names)):
+                row += [f"{response.threshold_ma[k, i]:.6e}", response.polarity[k, i],
+                        int(response.peak_node[k, i])]
+            w.writerow(row)
+        del n_c
+    with open(folder / "spread_of_excitation.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["current_mA"] + [f"{n}_fibers_activated" for n in names])
+        for k, c in enumerate(response.sweep_ma):
+            w.writerow([f"{c:.6g}"] + [int(v) for v in response.activated[:, k]])
+
+
+def _write_pictures(folder: Path, sol: Solution, stimuli, response, current: float, fibers) -> None:
+    from . import plots
+
+    plots.plot_transimpedance(sol, folder / "transimpedance.png")
+    plots.plot_impedance(sol, folder / "impedance.png")
+    if response is not None:
+        plots.plot_spread(response, folder / "spread_of_excitation.png")
+        plots.plot_activating_function(response, folder / "activating_function.png", 0)
+    cent = plots.contact_centroids(sol)
+    origin = cent[sol.column(stimuli[0].active)]
+    if len(cent) >= 3:
+        c = cent - cent.mean(axis=0)
+        normal = np.linalg.svd(c, full_matrices=False)[2][-1]  # normal of the array's best plane
+    else:
+        normal = np.array([0.0, 0.0, 1.0])
+    s = stimuli[0]
+    plots.plot_potential_slice(
+        sol, sol.field(s.active, s.return_to) * current * 1e-3, folder / "potential.png",
+        origin=origin, normal=normal, fibers=fibers,
+        title=f"log10 |φ|, {s.name} at {current:g} mA (plane through the contact)",
+    )
