@@ -109,6 +109,27 @@ def _generate():
     return lambda: generate(GenerateConfig(), f"{tmp}/model")
 
 
+@bench("the mean patient's final surfaces meshed by gmsh alone (mesh_soup in-process: HXT, optimisers, checks)", "", 3, None)
+def _bare_mesher():
+    from cimodel.geometry.surface import TriSurface
+    from cimodel.insertion.pipeline import insert_array
+    from cimodel.pipeline import GenerateConfig, _electrode_surface, _insert_with_margin
+    from cimodel.ssm import default_model, default_model_path
+    from cimodel.volume.mesher import MeshingOptions, mesh_soup
+    from cimodel.volume.quality import tetrahedron_quality
+    from cimodel.volume.surfaces import ModelSurfaces, SoupOptions, build_surface_soup
+
+    model = default_model()
+    cochlea = model.instance()
+    implanted = _insert_with_margin(insert_array, cochlea, GenerateConfig(), model, default_model_path())
+    lumen = cochlea.lumen
+    surfaces = ModelSurfaces(cochlea=TriSurface(lumen.points, lumen.faces, {"round_window": lumen.regions["basal_cap"]}),
+                             electrode=_electrode_surface(implanted))
+    soup = build_surface_soup(surfaces, SoupOptions(box_margin=2.0))
+    opt = MeshingOptions(soup=SoupOptions(box_margin=2.0), quality=tetrahedron_quality, isolate=False)
+    return lambda: mesh_soup(soup, opt)
+
+
 def _machine() -> str:
     cpu = platform.processor() or "unknown"
     try:

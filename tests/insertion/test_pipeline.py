@@ -144,3 +144,22 @@ def test_simulated_insertion_on_a_patient(model):
     assert a.measures["depth_mm"] == pytest.approx(20.0, abs=0.5)  # pushed 20 mm
     assert a.measures["max_penetration_mm"] <= 0.05
     assert a.force_N[-1] > a.force_N[len(a.force_N) // 4]
+
+
+def test_contacts_out_counts_channels_a_pair_is_one_contact():
+    from cimodel.electrode import load_design
+    from cimodel.insertion.pipeline import channels_out_depth
+
+    d = load_design("FLEX28")
+    s, ch = np.asarray(d.contact_s), np.asarray(d.contact_channel)
+    # FLEX28: channel 12 is the most basal pair (23.675, 24.325 mm from the tip), channel 11
+    # ends at 22.225 mm: one contact out puts the window half-way, at 22.95 mm.
+    assert channels_out_depth(s, ch, 1, entry_s=30.0) == pytest.approx(0.5 * (22.225 + 23.675))
+    # Three out: the paper's "18 mm" (Mangado et al., Results).
+    assert channels_out_depth(s, ch, 3, entry_s=30.0) == pytest.approx(0.5 * (18.025 + 19.475))
+    # A duct of 22.6 mm keeps channel 11 0.375 mm inside: the array goes to its end.
+    assert channels_out_depth(s, ch, 1, entry_s=22.6) == pytest.approx(22.6)
+    with pytest.raises(InsertionError, match="too short to keep channel 11 inside"):
+        channels_out_depth(s, ch, 1, entry_s=22.4)
+    with pytest.raises(ConfigError, match=r"contacts_out: expected 1 … 11 \(the array has 12 channels\), got 12"):
+        channels_out_depth(s, ch, 12, entry_s=30.0)

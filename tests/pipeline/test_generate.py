@@ -120,9 +120,9 @@ def test_25_random_patients_full_and_partial():
     """As the paper: 25 random patients, FLEX28, full insertion and 1, 2, 3 contacts out.
 
     Every model that is built meets the acceptance (labels, volumes, no intersections,
-    quality). Not every case builds yet: the ones that fail must fail with a named cimodel
-    error (a cochlea too short for the requested partial insertion, or a mesher refusal),
-    and their share is bounded here and reported in the notes. Two worker processes.
+    quality). A case may still fail with a named cimodel error (a cochlea too short for the
+    requested partial insertion, a mesher refusal): at most 3 of the 100 (the batch study of
+    25 × 4 other patients in the README built 100 of 100). Two worker processes.
     """
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
@@ -140,7 +140,7 @@ def test_25_random_patients_full_and_partial():
             continue
         full = k is None and summary["insertion"]["contacts_outside"] == 0
         _check_model(summary, full=full)
-    assert len(failures) <= 25, failures
+    assert len(failures) <= 3, failures
 
 
 def test_generate_from_a_fit(tmp_path, capsys):
