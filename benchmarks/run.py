@@ -219,9 +219,9 @@ def _sections(population: int) -> list[str]:
     for r in fit["table"]:
         out.append(f"| {r['voxel_mm']:.1f} | {r['mean_mm']:.3f} | {r['p95_mm']:.3f} | {r['worst_mean_mm']:.3f} | "
                    f"{r['worst_p95_mm']:.3f} | {r['fit_time_s']:.1f} |")
-    b = bench_batch(4)
+    b = bench_batch(10)
     out += ["", "## Population runs: `cimodel batch`", "",
-            "The same 4 patients (full insertion, no fibres, vtu only, no pictures) with 1 and 2 local worker processes:", "",
+            "The same 10 patients (full insertion, no fibres, vtu only, no pictures) with 1 and 2 local worker processes:", "",
             "| workers | models/min | wall time |", "|---|---|---|",
             f"| 1 | {b[1]['models_per_min']:.2f} | {b[1]['elapsed_s']:.0f} s |",
             f"| 2 | {b[2]['models_per_min']:.2f} | {b[2]['elapsed_s']:.0f} s |", "",
