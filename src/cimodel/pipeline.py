@@ -302,8 +302,11 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
     depth0 = implanted.measures["depth_mm"]
     for shift in (0.0, -0.03, -0.06, -0.09, -0.12):
         if shift:
-            # Move the array by a few hundredths of a millimetre (no contact changes side:
-            # they are 0.4 mm long and at least 0.6 mm from the plane).
+            # Move the array out by a few hundredths of a millimetre. A contact is 0.4 mm
+            # long and its centre lies at least 0.3 mm inside the plane (placement's
+            # CONTACT_CLEARANCE_MM; half a channel gap, about 0.7 mm, in the usual case), so
+            # only a short-duct partial insertion moved by the last shift (0.12 mm) could
+            # let a contact edge cross the plane, by at most 0.02 mm.
             logger.info("depth moved by %.2f mm", shift)
             implanted = insert_array(cochlea, config.electrode, depth_mm=depth0 + shift,
                                      insertion=config.insertion, model=model, model_path=model_path,

@@ -22,7 +22,6 @@ from ..errors import ConfigError, InsertionError
 from ..geometry.surface import TriSurface
 from .patient import clear_of_wall, from_section_coordinates, scala_tympani_lumen
 from .placement import (
-    CONTACT_CLEARANCE_MM,
     Placement,
     angular_insertion_depth,
     area_change,
@@ -30,6 +29,7 @@ from .placement import (
     length_change_percent,
     place_array,
     signed_distance,
+    window_depth,
 )
 from .reference import ReferenceInsertion, reference_config, reference_insertion
 from .rod import InsertionResult, simulate_insertion
@@ -329,8 +329,8 @@ def channels_out_depth(contact_s: np.ndarray, contact_channel: np.ndarray, k: in
     matches the paper's figures (FLEX28, full insertion to 3 contacts out: "23 and 18 mm";
     3 channels out is 18.75 mm, 3 single surfaces out would be 21.9 mm). The round window
     lies half-way between the last channel inside and the first outside; where the duct is
-    shorter, at the duct's end, if the last channel inside still clears the window by
-    :data:`CONTACT_CLEARANCE_MM`.
+    shorter, at the duct's end, if the last channel inside still clears the window
+    (:func:`~cimodel.insertion.placement.window_depth`).
 
     Parameters
     ----------
@@ -350,16 +350,13 @@ def channels_out_depth(contact_s: np.ndarray, contact_channel: np.ndarray, k: in
         raise ConfigError(f"contacts_out: expected 1 … {n - 1} (the array has {n} channels), got {k}")
     inner = float(s[ch <= n - k].max())  # most basal surface of the last channel inside
     outer = float(s[ch > n - k].min())   # most apical surface of the first channel outside
-    depth = 0.5 * (inner + outer)
+    depth = window_depth(inner, outer, entry_s, what=f"contacts_out={k}")
     if depth > entry_s:
-        if entry_s < inner + CONTACT_CLEARANCE_MM:
-            raise InsertionError(
-                f"contacts_out={k} (depth {depth:.4g} mm) exceeds the insertion depth available along "
-                f"the trajectory: {entry_s:.4g} mm from the round window (entry_s); this cochlea is too "
-                f"short to keep channel {n - k} inside"
-            )
-        logger.info("contacts_out=%d: depth %.3f mm (the duct's end) instead of %.3f mm", k, entry_s, depth)
-        depth = float(entry_s)
+        raise InsertionError(
+            f"contacts_out={k} (depth {depth:.4g} mm) exceeds the insertion depth available along "
+            f"the trajectory: {entry_s:.4g} mm from the round window (entry_s); this cochlea is too "
+            f"short to keep channel {n - k} inside"
+        )
     return depth
 
 

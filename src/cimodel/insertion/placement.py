@@ -213,6 +213,22 @@ def _drop_repeated(traj: np.ndarray) -> np.ndarray:
     return traj[keep]
 
 
+def window_depth(inner: float, outer: float, entry_s: float, *, what: str) -> float:
+    """Depth (mm) that puts the round window between two contacts.
+
+    Half-way between ``inner`` (the last contact inside, its arc length from the tip) and
+    ``outer`` (the first outside): a margin of half the gap on both sides. Where the duct is
+    shorter than that (``entry_s``), as deep as it goes, if the last contact inside still
+    clears the window by :data:`CONTACT_CLEARANCE_MM`; otherwise the half-way depth, which
+    the caller's check against ``entry_s`` refuses.
+    """
+    depth = 0.5 * (inner + outer)
+    if depth > entry_s and entry_s >= inner + CONTACT_CLEARANCE_MM:
+        logger.info("%s: depth %.3f mm (the trajectory's end) instead of %.3f mm", what, entry_s, depth)
+        depth = float(entry_s)
+    return depth
+
+
 def _choose_depth(
     depth_mm: float | None,
     contacts_out: int | None,
@@ -252,17 +268,7 @@ def _choose_depth(
                     f"contact_s: contacts {c - kout - 1} and {c - kout} (from the tip) "
                     f"coincide at {inner:.6g} mm, so contacts_out={kout} cannot be met"
                 )
-            # The round window half-way between the last inside and the first outside
-            # contact: a margin of half a contact pitch on both sides. Where the duct is
-            # shorter than that, as deep as it goes, if the last contact inside is still
-            # clear of the round window by CONTACT_CLEARANCE_MM.
-            depth = 0.5 * (inner + outer)
-            if depth > entry_s and entry_s >= inner + CONTACT_CLEARANCE_MM:
-                logger.info(
-                    "contacts_out=%d: depth %.3f mm (the trajectory's end) instead of %.3f mm",
-                    kout, entry_s, depth,
-                )
-                depth = entry_s
+            depth = window_depth(inner, outer, entry_s, what=f"contacts_out={kout}")
         what = f"contacts_out={kout} (depth {depth:.6g} mm)"
     else:
         depth = full
