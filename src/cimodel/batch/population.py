@@ -163,7 +163,7 @@ def _fmt(st: Mapping[str, float] | None) -> str:
     return f"{st['mean']:.4g} ± {st['std']:.2g} (n={st['n']})"
 
 
-def write_population(out: Path, cases: Sequence[Mapping[str, Any]], config: Any = None) -> dict[str, Any]:
+def write_population(out: Path, cases: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Write ``population.csv``, ``population.png`` and ``population.html``; return the stats."""
     out = Path(out)
     rows = population_rows(out, cases)

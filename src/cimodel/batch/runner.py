@@ -273,7 +273,7 @@ def _signals_raise() -> Iterator[None]:
             signal.signal(s, h)
 
 
-def _cases(config: BatchConfig, out: Path) -> list[dict[str, Any]]:
+def _cases(config: BatchConfig) -> list[dict[str, Any]]:
     width = max(4, len(str(config.n - 1)))
     cases = []
     for i in range(config.n):
@@ -324,7 +324,7 @@ def run_batch(config: BatchConfig, out: str | os.PathLike,
         raise ConfigError(f"out: cannot create the folder {str(out)!r} ({exc.strerror})") from exc
     if not os.access(out, os.W_OK):
         raise ConfigError(f"out: the folder {str(out)!r} is not writable")
-    _preflight(config)
+    synthetic = _preflight(config)
     t_start = time.perf_counter()
     with _locked(out):
         identity = config.identity()
@@ -335,7 +335,7 @@ def run_batch(config: BatchConfig, out: str | os.PathLike,
                 f"({_differences(old.get('batch', {}).get('identity', {}), identity)}); "
                 "use another folder or the same settings"
             )
-        cases = _cases(config, out)
+        cases = _cases(config)
         previous = {c["case"]: c for c in (old or {}).get("cases", [])}
         mesh_files = [FORMATS[f] for f in config.base.formats]
         for c in cases:
@@ -350,7 +350,7 @@ def run_batch(config: BatchConfig, out: str | os.PathLike,
         if stale:
             logger.info("removed %d temporary folders of an interrupted run", stale)
         batch_meta = {"n": config.n, "identity": identity, "workers": config.workers,
-                      "scheduler": config.scheduler, "started": _now(), "synthetic": True}
+                      "scheduler": config.scheduler, "started": _now(), "synthetic": synthetic}
         todo = [c for c in cases if c["status"] == "pending"]
         skipped = len(cases) - len(todo)
         logger.info("batch: %d cases, %d to run, %d already finished", len(cases), len(todo), skipped)
@@ -381,19 +381,24 @@ def run_batch(config: BatchConfig, out: str | os.PathLike,
             else:
                 workers = config.workers or os.cpu_count() or 1
                 _run_local(int(workers), todo, specs, finished)
-        write_population(out, cases, config)
+        write_population(out, cases)
         elapsed = time.perf_counter() - t_start
         return BatchResult(out=out, cases=tuple(dict(c) for c in cases), ran=len(todo), elapsed_s=elapsed,
                            workers=workers)
 
 
-def _preflight(config: BatchConfig) -> None:
-    """Errors every case would hit, raised once before any runs: the design, the model file."""
+def _preflight(config: BatchConfig) -> bool:
+    """Raise once, before any case runs, the errors every case would hit (the design, the
+    shape-model file); return whether the shape model is synthetic."""
     from ..electrode import load_design
+    from ..ssm import default_model, load_shape_model
 
     load_design(config.base.electrode)
-    if config.base.model is not None and not Path(config.base.model).is_file():
+    if config.base.model is None:
+        return bool(default_model().metadata.get("synthetic", False))
+    if not Path(config.base.model).is_file():
         raise ConfigError(f"model: no shape-model file at {config.base.model!r}")
+    return bool(load_shape_model(config.base.model).metadata.get("synthetic", False))
 
 
 def _differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> str:

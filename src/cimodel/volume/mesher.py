@@ -400,7 +400,7 @@ def fill_volumes(task: Mapping) -> dict:
     ``task``: ``points`` (n, 3), ``patches`` {tag: (key, oriented faces (k, 3))},
     ``shells`` {instance: [[tags], ...]}, ``instances``, ``options`` (MeshingOptions).
     Returns the nodes, tetrahedra, owner volume of each, the optimiser passes run, the
-    quality stats, the timings and the gmsh version.
+    timings and the gmsh version.
     """
     import gmsh as _gmsh_module
 
@@ -466,8 +466,8 @@ def fill_volumes(task: Mapping) -> dict:
                 logger.info("after optimize(%r): quality %s", method, stats)
         finally:
             gmsh.model.remove()
-    return {"points": points, "tets": tets, "owner": owner, "passes": passes, "stats": stats,
-            "timings": timings, "gmsh_version": getattr(_gmsh_module, "__version__", "?")}
+    return {"points": points, "tets": tets, "owner": owner, "passes": passes, "timings": timings,
+            "gmsh_version": getattr(_gmsh_module, "__version__", "?")}
 
 
 def _fill_isolated(task: Mapping) -> dict:
@@ -541,7 +541,8 @@ def mesh_soup(soup: SurfaceSoup, options: MeshingOptions | None = None) -> MeshR
     -----
     The surface triangles are kept exactly (they are faces of the mesh), so interfaces
     conform and every label fills the volume inside its surfaces. gmsh runs with one
-    thread: the same soup gives the same mesh, bit for bit.
+    thread in a fresh process (``options.isolate``): the same soup gives the same mesh, bit
+    for bit, whatever process calls this.
 
     Measured on the synthetic model of the tests (15 bodies, 46k surface triangles, about
     400k tetrahedra, 2 cores): HXT with the default optimiser takes 2-4 s and gives
