@@ -470,6 +470,21 @@ def fill_volumes(task: Mapping) -> dict:
             "gmsh_version": getattr(_gmsh_module, "__version__", "?")}
 
 
+def _no_address_randomisation() -> None:
+    """In the meshing child, before exec: turn address-space randomisation off (Linux
+    personality ADDR_NO_RANDOMIZE), so that large allocations land at the same addresses in
+    every run and HXT's pointer-dependent choices repeat. Ignored where not permitted."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        cur = libc.personality(0xFFFFFFFF)
+        if cur != -1:
+            libc.personality(cur | 0x0040000)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
+
+
 def _fill_isolated(task: Mapping) -> dict:
     """:func:`fill_volumes` in a fresh Python process with a minimal environment.
 
@@ -506,7 +521,8 @@ def _fill_isolated(task: Mapping) -> dict:
         with open(src, "wb") as fh:
             fh.write(payload)
         proc = subprocess.run([sys.executable, "-m", "cimodel.volume._fill_process", src, dst],
-                              env=env, capture_output=True, text=True, cwd=tmp)
+                              env=env, capture_output=True, text=True, cwd=tmp,
+                              preexec_fn=_no_address_randomisation)
         if proc.returncode != 0 or not os.path.exists(dst):
             tail = (proc.stderr or "").strip().splitlines()[-3:]
             raise MeshingError(f"the meshing process failed (exit {proc.returncode}): {' | '.join(tail)}")
