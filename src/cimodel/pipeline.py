@@ -248,6 +248,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
     say("shape model")
     t = time.perf_counter()
     fit = None
+    rejected: tuple = ()
     model_file = config.model
     if config.from_fit is not None:
         from .fit import load_fit
@@ -266,7 +267,9 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
             )
         w = model.check_weights(fit.weights)
     elif config.seed is not None:
-        w = model.sample_weights(config.seed)
+        drawn = model.sample(config.seed)
+        w = drawn.weights
+        rejected = drawn.rejected
     else:
         w = model.check_weights(config.weights or ())
     cochlea = model.instance(w)
@@ -354,6 +357,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
         "synthetic": bool(model.metadata.get("synthetic", False)),
         "seed": config.seed,
         "mode_weights": np.asarray(w).tolist(),
+        "draws_rejected": [{"mode_weights": list(rw), "self_intersecting_pairs": n} for rw, n in rejected],
         "model": model.metadata.get("name"),
         "config": config.as_dict(),
         "anatomy": {k: v for k, v in anatomy.as_dict().items()},

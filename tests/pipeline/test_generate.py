@@ -83,6 +83,21 @@ def test_same_seed_same_mesh():
     np.testing.assert_array_equal(a.mesh.labels, b.mesh.labels)
 
 
+def test_a_patient_whose_first_draw_intersects_itself_is_drawn_again_and_built():
+    # Before shape draws were checked, this patient failed in the mesher ("218 pairs of
+    # triangles intersect (cochlea|bone (itself))"); now it is drawn again, and says so.
+    from cimodel.batch import patient_seed
+
+    res = build_model(GenerateConfig(seed=patient_seed(2018, 10), fibers=0))
+    s = res.summary
+    assert len(s["draws_rejected"]) == 1 and s["draws_rejected"][0]["self_intersecting_pairs"] == 218
+    assert s["draws_rejected"][0]["mode_weights"][0] == pytest.approx(2.9, abs=0.01)
+    assert s["mode_weights"] != s["draws_rejected"][0]["mode_weights"]
+    # the second draw is a short cochlea (21.6 mm to its apex): channels 11 and 12 stay outside
+    assert s["insertion"]["channels_removed_with_cut"] == [11, 12]
+    _check_model(s, full=False)
+
+
 def test_config_validation(tmp_path):
     with pytest.raises(ConfigError, match="formats: expected names from"):
         GenerateConfig(formats=("stl",))

@@ -160,3 +160,49 @@ def test_load_errors(tmp_path):
     np.savez(bad, x=np.zeros(3))
     with pytest.raises(ShapeModelError, match="not a cimodel shape-model file"):
         load_shape_model(bad)
+
+
+# --------------------------------------------------------------------------------------
+# sampling virtual patients: draws whose lumen intersects itself are drawn again
+# --------------------------------------------------------------------------------------
+def test_a_self_intersecting_draw_is_rejected_and_drawn_again():
+    from cimodel.batch import patient_seed
+    from cimodel.geometry.intersections import find_intersections
+
+    model = default_model()
+    seed = patient_seed(2018, 10)  # its first draw (w1 = 2.9) brings two turns into contact
+    first = model.sample_weights(seed, valid=False)
+    lumen = model.instance_surface(first)
+    n_bad = len(find_intersections(lumen.points, lumen.faces).pairs)
+    assert n_bad > 50
+    drawn = model.sample(seed)
+    assert drawn.redraws == 1
+    assert np.array_equal(drawn.rejected[0][0], first) and drawn.rejected[0][1] == n_bad
+    assert not np.array_equal(drawn.weights, first) and np.all(np.abs(drawn.weights) <= 3.0)
+    lumen = model.instance_surface(drawn.weights)
+    assert find_intersections(lumen.points, lumen.faces).ok
+    # reproducible, and the same weights whichever entry point is used
+    assert np.array_equal(model.sample_weights(seed), drawn.weights)
+
+
+def test_a_valid_first_draw_is_kept_unchanged():
+    model = default_model()
+    for seed in (0, 1, 2):
+        drawn = model.sample(seed)
+        assert drawn.redraws == 0
+        assert np.array_equal(drawn.weights, model.sample_weights(seed, valid=False))
+        assert np.array_equal(drawn.weights, model.sample(np.random.default_rng(seed)).weights)
+
+
+@pytest.mark.parametrize("bad", [0, -1, 2.5, True])
+def test_sample_max_draws_is_validated(bad):
+    with pytest.raises(ShapeModelError, match="max_draws: expected an integer >= 1"):
+        default_model().sample(0, max_draws=bad)
+
+
+def test_sampling_gives_up_with_a_clear_error_when_no_draw_is_valid():
+    # with max_draws=1 the seed whose first draw self-intersects cannot be drawn again
+    from cimodel.batch import patient_seed
+
+    with pytest.raises(ShapeModelError, match="no draw of 1 within ±3.0 SD"):
+        default_model().sample(patient_seed(2018, 10), max_draws=1)

@@ -289,37 +289,6 @@ def test_array_outside_the_cochlea_is_refused(full_case):
         build_surface_soup(ModelSurfaces(full_case.surfaces.cochlea, moved))
 
 
-# --------------------------------------------------------------------------------------
-# intersection check on tiny cases
-# --------------------------------------------------------------------------------------
-_TRI = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-
-
-@pytest.mark.parametrize(
-    "offset, shared, expected",
-    [
-        ([0.2, 0.2, -0.5], False, 1),  # a vertical triangle piercing the first
-        ([0.2, 0.2, 0.5], False, 0),  # above it
-        ([0.0, 0.0, 0.0], True, 0),  # piercing, but sharing a vertex: ignored
-    ],
-)
-def test_find_intersections_crossing(offset, shared, expected):
-    second = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.7, 0.7, 0.3]]) + offset
-    faces = np.array([[0, 1, 2], [3, 4, 5]])
-    if shared:  # vertex 0 is a corner of both
-        second = np.array([[9.0, 9.0, 9.0], [0.3, 0.3, -0.5], [0.3, 0.3, 0.5]])
-        faces = np.array([[0, 1, 2], [0, 4, 5]])
-    pts = np.concatenate([_TRI, second])
-    rep = find_intersections(pts, faces)
-    assert len(rep.pairs) == expected
-
-
-def test_find_intersections_coplanar_overlap():
-    pts = np.concatenate([_TRI, _TRI * 0.8 + [0.1, 0.1, 0.0]])
-    rep = find_intersections(pts, np.array([[0, 1, 2], [3, 4, 5]]))
-    assert rep.pairs.tolist() == [[0, 1]]
-
-
 def test_find_intersections_synthetic_surfaces_are_clean(full_case):
     co, el = full_case.surfaces.cochlea, full_case.surfaces.electrode
     assert find_intersections(co.points, co.faces).ok
@@ -365,7 +334,7 @@ def test_remesh_surface_improves_a_poor_surface():
 # validation
 # --------------------------------------------------------------------------------------
 def test_electrode_surface_validation():
-    pts = _TRI
+    pts = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     with pytest.raises(ConfigError, match=re.escape("face_bodies: expected shape (1, 2)")):
         ElectrodeSurface(pts, [[0, 1, 2]], [[1, 0, 0]])
     with pytest.raises(ConfigError, match="two different bodies per face"):

@@ -42,6 +42,7 @@ COLUMNS: Mapping[str, tuple[tuple[str, ...], str, str]] = {
     "q_min": (("mesh", "quality", "min"), "", "Q_tet minimum"),
     "q_p01": (("mesh", "quality", "p01"), "", "Q_tet 1st percentile"),
     "time_s": (("timing_s", "total"), "s", "time per model"),
+    "draws_rejected": (("draws_rejected",), "", "shape draws rejected (self-intersecting lumen)"),
 }
 
 #: The paper's Results (section 3), mean and SD, where it gives them.
@@ -78,7 +79,8 @@ def population_rows(out: Path, cases: Sequence[Mapping[str, Any]]) -> list[dict[
                 summary = None
         for name, (path, _, _) in COLUMNS.items():
             v = _get(summary, path) if summary is not None else None
-            row[name] = len(v) if name == "labels" and isinstance(v, Mapping) else v
+            sized = name in ("labels", "draws_rejected") and isinstance(v, (Mapping, list))
+            row[name] = len(v) if sized else v
         row["error"] = (str(c.get("error") or "").splitlines() or [""])[0]
         rows.append(row)
     return rows
@@ -118,7 +120,7 @@ def _plot(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
     import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator
 
-    names = [n for n in COLUMNS if n not in ("labels", "q_std")]
+    names = [n for n in COLUMNS if n not in ("labels", "q_std", "draws_rejected")]
     insertions = sorted({str(r["insertion"]) for r in rows if r["status"] == "done"},
                         key=lambda s: (s != "full", s))
     ncol = 4

@@ -14,6 +14,7 @@ from .metrics import ModelMetrics, model_metrics
 from .model import (
     ShapeLayout,
     ShapeModel,
+    ShapeSample,
     WeightsClippedWarning,
     build_shape_model,
     load_shape_model,
@@ -28,6 +29,7 @@ __all__ = [
     "ModelMetrics",
     "ShapeLayout",
     "ShapeModel",
+    "ShapeSample",
     "WeightsClippedWarning",
     "build_model_from_surfaces",
     "build_shape_model",

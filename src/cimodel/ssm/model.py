@@ -32,6 +32,7 @@ from .procrustes import Alignment, apply_transform, fit_transform, generalised_p
 __all__ = [
     "ShapeLayout",
     "ShapeModel",
+    "ShapeSample",
     "WeightsClippedWarning",
     "shape_vector",
     "build_shape_model",
@@ -116,6 +117,28 @@ def shape_vector(cochlea: Cochlea) -> np.ndarray:
     parts = [cochlea.lumen.points, cochlea.scala_tympani.points]
     parts += [cochlea.landmarks[n] for n in LANDMARK_NAMES]
     return np.concatenate(parts)
+
+
+@dataclass(frozen=True)
+class ShapeSample:
+    """Mode weights drawn for a virtual patient (:meth:`ShapeModel.sample`).
+
+    Attributes
+    ----------
+    weights : (k,) float
+        SD units, within the bound.
+    rejected : tuple of (weights, n_pairs)
+        Earlier draws of the same seed, rejected because their lumen intersects itself
+        (``n_pairs`` intersecting triangle pairs); empty for most seeds.
+    """
+
+    weights: np.ndarray
+    rejected: tuple = ()
+
+    @property
+    def redraws(self) -> int:
+        """How many draws were rejected before :attr:`weights`."""
+        return len(self.rejected)
 
 
 @dataclass(frozen=True, repr=False)
@@ -247,15 +270,61 @@ class ShapeModel:
         sl = self.layout.slices()["lumen"]
         return TriSurface(pts[sl], self.layout.lumen_faces, self.layout.lumen_regions)
 
-    def sample_weights(self, seed: int | np.random.Generator, *, bound: float = 3.0) -> np.ndarray:
-        """Draw weights from N(0, 1) per mode, truncated at ``±bound`` (reproducible by seed)."""
+    def sample_weights(self, seed: int | np.random.Generator, *, bound: float = 3.0,
+                       valid: bool = True) -> np.ndarray:
+        """Draw mode weights for a virtual patient (reproducible by seed).
+
+        The weights of :meth:`sample` (see there); ``(k,)`` float, SD units.
+        """
+        return self.sample(seed, bound=bound, valid=valid).weights
+
+    def sample(self, seed: int | np.random.Generator, *, bound: float = 3.0, valid: bool = True,
+               max_draws: int = 50) -> "ShapeSample":
+        """Draw mode weights from N(0, 1) per mode, truncated at ``±bound``, and check them.
+
+        Parameters
+        ----------
+        seed : int or numpy.random.Generator
+        bound : float
+            Truncation of every weight, in SD units.
+        valid : bool
+            Reject a draw whose lumen surface intersects itself and draw again from the same
+            generator. A linear combination of valid training shapes can bring two turns of
+            the duct into contact near ±3 SD (5 of the first 200 patients of batch seed
+            2018): such an instance is not an anatomy and cannot be meshed. The first valid
+            draw of a seed is kept, so seeds whose first draw is valid are unaffected.
+        max_draws : int
+            Give up (ShapeModelError) after this many draws.
+
+        Returns
+        -------
+        ShapeSample
+            The weights and the draws rejected before them.
+        """
+        from ..geometry.intersections import find_intersections
+
+        if isinstance(max_draws, bool) or not isinstance(max_draws, (int, np.integer)) or max_draws < 1:
+            raise ShapeModelError(f"max_draws: expected an integer >= 1, got {max_draws!r}")
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        w = rng.standard_normal(self.n_modes)
-        bad = np.abs(w) > bound
-        while bad.any():
-            w[bad] = rng.standard_normal(int(bad.sum()))
+        rejected: list[tuple[tuple[float, ...], int]] = []
+        for _ in range(int(max_draws)):
+            w = rng.standard_normal(self.n_modes)
             bad = np.abs(w) > bound
-        return w
+            while bad.any():
+                w[bad] = rng.standard_normal(int(bad.sum()))
+                bad = np.abs(w) > bound
+            if not valid:
+                return ShapeSample(w, ())
+            lumen = self.instance_surface(w, bound=bound)
+            pairs = len(find_intersections(lumen.points, lumen.faces).pairs)
+            if pairs == 0:
+                return ShapeSample(w, tuple(rejected))
+            logger.info("shape draw rejected: its lumen intersects itself (%d triangle pairs)", pairs)
+            rejected.append((tuple(float(x) for x in w), pairs))
+        raise ShapeModelError(
+            f"seed {seed!r}: no draw of {max_draws} within ±{bound} SD gave a lumen free of "
+            "self-intersections"
+        )
 
     # ------------------------------------------------------------------ projection
     def project(self, shape: Cochlea | np.ndarray, *, n_modes: int | None = None, align: bool = True):
