@@ -146,13 +146,12 @@ def _case_signature(case_dir: Path):
     return s, m.points, m.cells_dict["tetra"]
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "known defect: gmsh HXT still meshes the same surfaces differently now and then in fresh "
-    "processes (1 run in about 5 on a clean clone, after isolating the heap and disabling "
-    "address randomisation); the assertions stay exact"))
 def test_dask_cluster_and_local_processes_give_identical_models(tmp_path):
     """A real LocalCluster of two worker processes, reached through its scheduler address,
-    against two local worker processes: the same seed gives the same models."""
+    against two local worker processes: the same seed gives the same models, bit for bit.
+
+    Patient 1 of seed 11 is the case that differed before the soup was rounded to its grid:
+    one coordinate one bit apart in the Dask worker, 47,634 nodes against 47,723."""
     from distributed import LocalCluster
 
     cfg = dict(n=2, seed=11, base=SMALL)

@@ -54,6 +54,17 @@ def test_ssm_sample_seed_reproducible(tmp_path):
     ja, jb = (json.loads(p.with_suffix(".json").read_text()) for p in (a, b))
     assert ja["mode_weights"] == jb["mode_weights"] and ja["seed"] == 3
     assert all(abs(w) <= 3 for w in ja["mode_weights"])
+    assert ja["draws_rejected"] == []
+
+
+def test_ssm_sample_records_a_rejected_draw(tmp_path):
+    from cimodel.batch import patient_seed
+
+    out = tmp_path / "a.stl"
+    assert main(["ssm", "sample", "--seed", str(patient_seed(2018, 10)), "--out", str(out)]) == 0
+    rec = json.loads(out.with_suffix(".json").read_text())
+    assert [d["self_intersecting_pairs"] for d in rec["draws_rejected"]] == [218]
+    assert rec["mode_weights"] != rec["draws_rejected"][0]["mode_weights"]
 
 
 @pytest.mark.parametrize(

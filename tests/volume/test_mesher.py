@@ -401,3 +401,22 @@ def test_remeshed_cochlea_meshes(full_case):
     result = mesh_model(ModelSurfaces(co, full_case.surfaces.electrode), FAST)
     assert sorted(set(result.mesh.labels.tolist())) == list(range(1, 16))
     assert result.report.quality.meets(QualityThresholds())
+
+
+def test_soup_is_on_a_fine_grid_and_blind_to_last_bit_differences(full_case):
+    # The same patient built in two processes can differ in the last bit of a coordinate;
+    # the soup (and so the mesh) must not.
+    opt = SoupOptions(check_intersections=False)
+    a = build_surface_soup(full_case.surfaces, opt)
+    scaled = a.points * 2.0**30
+    assert np.array_equal(scaled, np.round(scaled))
+    co, el = full_case.surfaces.cochlea, full_case.surfaces.electrode
+    rng = np.random.default_rng(0)
+    co_pts, el_pts = co.points.copy(), el.points.copy()
+    for pts in (co_pts, el_pts):  # one ulp up or down on a third of the coordinates
+        pick = rng.random(pts.shape) < 1 / 3
+        pts[pick] = np.nextafter(pts[pick], np.where(rng.random(int(pick.sum())) < 0.5, -np.inf, np.inf))
+    assert not np.array_equal(co_pts, co.points)
+    b = build_surface_soup(ModelSurfaces(TriSurface(co_pts, co.faces, co.regions),
+                                         ElectrodeSurface(el_pts, el.faces, el.face_bodies)), opt)
+    assert np.array_equal(a.points, b.points) and np.array_equal(a.faces, b.faces)

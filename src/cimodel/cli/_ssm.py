@@ -121,13 +121,16 @@ def sample(
     if out.suffix.lower() not in _SURFACE_EXTS:
         raise ConfigError(f"--out: expected a file ending in one of {list(_SURFACE_EXTS)}, got {str(out)!r}")
     model = _load(model_file)
-    w = model.sample_weights(seed) if seed is not None else parse_weights(weights)
+    drawn = model.sample(seed) if seed is not None else None
+    w = drawn.weights if drawn is not None else parse_weights(weights)
     w = model.check_weights(w, clip=clip)
     record = {
         "version": __version__,
         "command": "ssm sample",
         "seed": seed,
         "mode_weights": w.tolist(),
+        "draws_rejected": [] if drawn is None else [
+            {"mode_weights": list(rw), "self_intersecting_pairs": n} for rw, n in drawn.rejected],
         "model": {"name": model.metadata.get("name"), "file": str(model_file) if model_file else "default",
                   "synthetic": model.metadata.get("synthetic")},
         "config": {"clip": clip, "bound_sd": 3.0},

@@ -493,7 +493,9 @@ def _fill_isolated(task: Mapping) -> dict:
     a mesh made inside a long-lived process depends on what the process did before. A
     fresh process that only reads the task and meshes it has the same heap every time:
     the same soup gives the same mesh, bit for bit, in a CLI run, a worker process or a
-    Dask worker. It costs about half a second.
+    Dask worker. It costs about half a second. (The soup itself is made identical across
+    processes by rounding its coordinates, see
+    :func:`~cimodel.volume.surfaces.build_surface_soup`.)
     """
     import os
     import pickle

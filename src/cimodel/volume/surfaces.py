@@ -41,7 +41,7 @@ import logging
 import threading
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Iterator, Mapping
 
@@ -54,6 +54,18 @@ from ..geometry.surface import TriSurface
 from .mesh import LABEL_NAMES
 
 _GRID_INV = 2.0**30  # inverse of the grid the soup's coordinates are rounded to, 1/mm
+
+
+def _on_grid(points: np.ndarray) -> np.ndarray:
+    """Coordinates rounded to a binary grid of 2^-30 mm (about 1e-9 mm), exactly.
+
+    The same patient built in two processes can differ in the last bit of a coordinate
+    (numpy's vectorised reductions depend on how an array happens to be aligned in memory),
+    and the tetrahedral mesh would differ with it. A one-ulp difference (about 2e-15 mm at
+    10 mm) carries a value across a grid boundary with a probability of about 2e-6, so the
+    soup, and the mesh built from it in a fresh process, are the same bit for bit.
+    """
+    return np.round(points * _GRID_INV) / _GRID_INV
 
 __all__ = [
     "ElectrodeSurface",
@@ -884,6 +896,9 @@ def build_surface_soup(model: ModelSurfaces, options: SoupOptions | None = None)
     The paper (Mangado et al. 2018, section 2.4) removes the extra-cochlear array with a
     sphere at the base and remeshes the implant; here a bounded half-space cut at the
     round-window plane does the same with exact, sliver-free planar faces.
+
+    The soup's coordinates are rounded to a binary grid of 2^-30 mm (about 1e-9 mm), so the
+    same inputs give the same soup, bit for bit, in any process (see the comment there).
     """
     if not isinstance(model, ModelSurfaces):
         raise ConfigError(f"model: expected ModelSurfaces, got {type(model).__name__}")
@@ -892,12 +907,17 @@ def build_surface_soup(model: ModelSurfaces, options: SoupOptions | None = None)
         raise ConfigError(f"options: expected SoupOptions, got {type(opt).__name__}")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    cochlea, el = model.cochlea, model.electrode
+    # Inputs, the projected ring and the cut array on the 2^-30 mm grid (see _on_grid): the
+    # cap triangulation amplifies a last-bit difference of its boundary to about 1e-6 mm.
+    cochlea = TriSurface(_on_grid(model.cochlea.points), model.cochlea.faces, model.cochlea.regions)
+    e_in = model.electrode
+    el = ElectrodeSurface(_on_grid(e_in.points), e_in.faces, e_in.face_bodies, e_in.contact_channel)
     rw = _round_window(cochlea)
     c_pts = cochlea.points.copy()
     ring = rw.ring
-    ring_xyz = c_pts[ring] - ((c_pts[ring] - rw.point) @ rw.normal)[:, None] * rw.normal
+    ring_xyz = _on_grid(c_pts[ring] - ((c_pts[ring] - rw.point) @ rw.normal)[:, None] * rw.normal)
     cut = _cut_electrode(el, rw, ring_xyz, opt)
+    cut = replace(cut, points=_on_grid(cut.points))
     timings["cut"] = time.perf_counter() - t0
 
     # cap: replace the round-window region by the annulus and the cut disks
@@ -965,13 +985,7 @@ def build_surface_soup(model: ModelSurfaces, options: SoupOptions | None = None)
         raise MeshingError("electrode: no contact is left inside the cochlea after the cut")
     timings["merge"] = time.perf_counter() - t3
 
-    # Round the coordinates to a binary grid of 2^-30 mm (about 1e-9 mm). The same patient
-    # built in two processes can differ in the last bit of a coordinate (numpy's SIMD
-    # reductions depend on how an array happens to be aligned in memory), and the
-    # tetrahedral mesh would differ with it. A one-ulp difference moves a value across a
-    # grid boundary with a probability of about 1e-8, so the soup, and the mesh built from
-    # it in a fresh process, are the same bit for bit.
-    points = np.round(points * _GRID_INV) / _GRID_INV
+    points = _on_grid(points)
 
     # checks: conformity, closed bodies, intersections
     t4 = time.perf_counter()
