@@ -212,3 +212,15 @@ def test_a_killed_batch_resumes_with_every_patient_exactly_once(tmp_path):
         assert len(meshio.read(out / c["case"] / "mesh.vtu").cells_dict["tetra"]) > 10000
     assert not list(out.glob(".*-tmp-*"))
     assert len((out / "population.csv").read_text().splitlines()) == 5
+
+
+@pytest.mark.parametrize("synthetic, says", [(True, "Synthetic virtual patients"), (False, "not marked synthetic")])
+def test_population_report_says_whether_the_patients_are_synthetic(tmp_path, synthetic, says):
+    from cimodel.batch import write_population
+
+    cases = [{"case": "patient-0000", "patient": 0, "seed": 1, "insertion": "full", "status": "failed",
+              "error": "MeshingError: x"}]
+    write_population(tmp_path, cases, synthetic=synthetic)
+    page = (tmp_path / "population.html").read_text()
+    assert says in page and ("Synthetic" in page) == synthetic
+    assert "draws_rejected" in (tmp_path / "population.csv").read_text().splitlines()[0]

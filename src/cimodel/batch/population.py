@@ -113,7 +113,7 @@ def _atomic_write(path: Path, data: bytes) -> None:
         raise
 
 
-def _plot(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+def _plot(path: Path, rows: Sequence[Mapping[str, Any]], synthetic: bool = True) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -151,7 +151,8 @@ def _plot(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
                 labels.append(lab)
     fig.legend(handles, labels, loc="lower right", fontsize=9)
     fig.suptitle(f"{sum(r['status'] == 'done' for r in rows)} models of "
-                 f"{len({r['patient'] for r in rows})} synthetic patients (cimodel {__version__})")
+                 f"{len({r['patient'] for r in rows})} {'synthetic ' if synthetic else ''}virtual patients "
+                 f"(cimodel {__version__})")
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
@@ -165,8 +166,12 @@ def _fmt(st: Mapping[str, float] | None) -> str:
     return f"{st['mean']:.4g} ± {st['std']:.2g} (n={st['n']})"
 
 
-def write_population(out: Path, cases: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """Write ``population.csv``, ``population.png`` and ``population.html``; return the stats."""
+def write_population(out: Path, cases: Sequence[Mapping[str, Any]], *, synthetic: bool = True) -> dict[str, Any]:
+    """Write ``population.csv``, ``population.png`` and ``population.html``; return the stats.
+
+    ``synthetic``: whether the shape model is synthetic (the manifest's flag); the report
+    says so, or names the model as the user's own.
+    """
     out = Path(out)
     rows = population_rows(out, cases)
     buf = io.StringIO()
@@ -176,7 +181,7 @@ def write_population(out: Path, cases: Sequence[Mapping[str, Any]]) -> dict[str,
         w.writerow({k: ("" if v is None else v) for k, v in r.items()})
     _atomic_write(out / "population.csv", buf.getvalue().encode())
     stats = population_stats(rows)
-    _plot(out / "population.png", rows)
+    _plot(out / "population.png", rows, synthetic)
     groups = [g for g in stats if g != "all"]
     head = "".join(f"<th>{html.escape('full' if g == 'full' else g + ' out')}</th>" for g in groups)
     body = []
@@ -189,13 +194,16 @@ def write_population(out: Path, cases: Sequence[Mapping[str, Any]]) -> dict[str,
     fail_rows = "".join(f"<tr><td>{html.escape(r['case'])}</td><td>{r['seed']}</td><td>{html.escape(r['error'])}</td></tr>"
                         for r in failed)
     n_done = sum(r["status"] == "done" for r in rows)
+    origin = ("Synthetic virtual patients: mode weights of cimodel's shape model (trained on a parametric "
+              "cochlea calibrated to published anatomy, not on scans) drawn within ±3 SD." if synthetic else
+              "Virtual patients: mode weights of the batch's shape model (not marked synthetic: built from "
+              "the user's segmentations) drawn within ±3 SD.")
     doc = f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>cimodel population</title>
 <style>body{{font-family:sans-serif;max-width:1200px;margin:auto}} td,th{{padding:2px 8px;border-bottom:1px solid #ddd}}
 table{{border-collapse:collapse}}</style></head><body>
 <h1>Population: {n_done} of {len(rows)} models built</h1>
-<p>Synthetic virtual patients: mode weights of cimodel's shape model (trained on a parametric cochlea
-calibrated to published anatomy, not on scans) drawn within ±3 SD. cimodel {__version__}.
+<p>{origin} cimodel {__version__}.
 Paper: Mangado et al. 2018, section 3 (25 random SSM shapes).</p>
 <table><tr><th>quantity</th><th>unit</th>{head}<th>paper</th></tr>{''.join(body)}</table>
 <p><img src="population.png" style="max-width:100%"></p>

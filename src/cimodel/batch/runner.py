@@ -381,7 +381,7 @@ def run_batch(config: BatchConfig, out: str | os.PathLike,
             else:
                 workers = config.workers or os.cpu_count() or 1
                 _run_local(int(workers), todo, specs, finished)
-        write_population(out, cases)
+        write_population(out, cases, synthetic=synthetic)
         elapsed = time.perf_counter() - t_start
         return BatchResult(out=out, cases=tuple(dict(c) for c in cases), ran=len(todo), elapsed_s=elapsed,
                            workers=workers)
