@@ -357,7 +357,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
         "synthetic": bool(model.metadata.get("synthetic", False)),
         "seed": config.seed,
         "mode_weights": np.asarray(w).tolist(),
-        "draws_rejected": [{"mode_weights": list(rw), "self_intersecting_pairs": n} for rw, n in rejected],
+        "draws_rejected": [{"mode_weights": list(rw), "reason": why} for rw, why in rejected],
         "model": model.metadata.get("name"),
         "config": config.as_dict(),
         "anatomy": {k: v for k, v in anatomy.as_dict().items()},

@@ -63,7 +63,7 @@ def test_ssm_sample_records_a_rejected_draw(tmp_path):
     out = tmp_path / "a.stl"
     assert main(["ssm", "sample", "--seed", str(patient_seed(2018, 10)), "--out", str(out)]) == 0
     rec = json.loads(out.with_suffix(".json").read_text())
-    assert [d["self_intersecting_pairs"] for d in rec["draws_rejected"]] == [218]
+    assert [d["reason"] for d in rec["draws_rejected"]] == ["its lumen intersects itself (218 pairs of triangles)"]
     assert rec["mode_weights"] != rec["draws_rejected"][0]["mode_weights"]
 
 

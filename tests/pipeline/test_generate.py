@@ -90,7 +90,7 @@ def test_a_patient_whose_first_draw_intersects_itself_is_drawn_again_and_built()
 
     res = build_model(GenerateConfig(seed=patient_seed(2018, 10), fibers=0))
     s = res.summary
-    assert len(s["draws_rejected"]) == 1 and s["draws_rejected"][0]["self_intersecting_pairs"] == 218
+    assert len(s["draws_rejected"]) == 1 and s["draws_rejected"][0]["reason"] == "its lumen intersects itself (218 pairs of triangles)"
     assert s["draws_rejected"][0]["mode_weights"][0] == pytest.approx(2.9, abs=0.01)
     assert s["mode_weights"] != s["draws_rejected"][0]["mode_weights"]
     # the second draw is a short cochlea (21.6 mm to its apex): channels 11 and 12 stay outside

@@ -177,12 +177,34 @@ def test_a_self_intersecting_draw_is_rejected_and_drawn_again():
     assert n_bad > 50
     drawn = model.sample(seed)
     assert drawn.redraws == 1
-    assert np.array_equal(drawn.rejected[0][0], first) and drawn.rejected[0][1] == n_bad
+    assert np.array_equal(drawn.rejected[0][0], first)
+    assert drawn.rejected[0][1] == f"its lumen intersects itself ({n_bad} pairs of triangles)"
     assert not np.array_equal(drawn.weights, first) and np.all(np.abs(drawn.weights) <= 3.0)
     lumen = model.instance_surface(drawn.weights)
     assert find_intersections(lumen.points, lumen.faces).ok
     # reproducible, and the same weights whichever entry point is used
     assert np.array_equal(model.sample_weights(seed), drawn.weights)
+
+
+def test_a_draw_whose_lumen_reaches_the_modiolar_axis_is_rejected():
+    from cimodel.anatomy.generator import MIN_BONE_MM
+    from cimodel.batch import patient_seed
+
+    model = default_model()
+
+    def axis_distance(w):
+        c = model.instance(w)
+        axis = np.asarray(c.landmarks["modiolar_axis"])
+        d = (axis[-1] - axis[0]) / np.linalg.norm(axis[-1] - axis[0])
+        v = c.lumen.points - axis[0]
+        return np.linalg.norm(v - np.outer(v @ d, d), axis=1).min()
+
+    seed = patient_seed(2018, 74)  # its first draw leaves 0.008 mm of bone at the modiolus
+    first = model.sample_weights(seed, valid=False)
+    assert axis_distance(first) < MIN_BONE_MM
+    drawn = model.sample(seed)
+    assert drawn.redraws == 1 and "from the modiolar axis" in drawn.rejected[0][1]
+    assert axis_distance(drawn.weights) >= MIN_BONE_MM
 
 
 def test_a_valid_first_draw_is_kept_unchanged():
@@ -204,5 +226,5 @@ def test_sampling_gives_up_with_a_clear_error_when_no_draw_is_valid():
     # with max_draws=1 the seed whose first draw self-intersects cannot be drawn again
     from cimodel.batch import patient_seed
 
-    with pytest.raises(ShapeModelError, match="no draw of 1 within ±3.0 SD"):
+    with pytest.raises(ShapeModelError, match="no draw of 1 within ±3.0 SD gave a valid anatomy"):
         default_model().sample(patient_seed(2018, 10), max_draws=1)

@@ -30,6 +30,7 @@ __all__ = [
     "Resolution",
     "Cochlea",
     "LANDMARK_NAMES",
+    "MIN_BONE_MM",
     "build_cochlea",
     "lateral_wall_radius",
 ]
@@ -37,7 +38,9 @@ __all__ = [
 #: Landmark curves every cochlea carries, in shape-vector order.
 LANDMARK_NAMES = ("modiolar_axis", "lateral_wall", "organ_of_corti", "st_centreline", "round_window")
 
-_MIN_BONE_MM = 0.05  # smallest bone wall allowed between two turns or at the modiolus
+#: Smallest bone wall allowed between two turns or at the modiolus (mm); shape-model draws
+#: are held to it too (:meth:`cimodel.ssm.ShapeModel.sample`).
+MIN_BONE_MM = 0.05
 
 
 @dataclass(frozen=True)
@@ -393,7 +396,7 @@ def _check_clearance(p: CochleaParameters, sec: _Sections, u: np.ndarray, v: np.
     θ + 360° (interpolated between stations), and the modiolar clearance u > 0.
     """
     inner = float((sec.u_c - sec.half_w).min())
-    if inner < _MIN_BONE_MM:
+    if inner < MIN_BONE_MM:
         raise GeometryError(
             f"the scala tympani reaches the modiolar axis (inner radius {inner:.3f} mm); "
             f"parameters: {p.as_dict()}"
@@ -410,10 +413,10 @@ def _check_clearance(p: CochleaParameters, sec: _Sections, u: np.ndarray, v: np.
     u1, v1 = u[ok], v[ok]
     gap = _min_polygon_distance(u1, v1, u2, v2)
     min_gap = float(gap.min())
-    if min_gap < _MIN_BONE_MM:
+    if min_gap < MIN_BONE_MM:
         bad = float(theta[ok][int(np.argmin(gap))])
         raise GeometryError(
-            f"two turns of the duct come closer than {_MIN_BONE_MM} mm (gap {min_gap:.3f} mm at "
+            f"two turns of the duct come closer than {MIN_BONE_MM} mm (gap {min_gap:.3f} mm at "
             f"{bad:.0f}° and {bad + 360:.0f}°); parameters: {p.as_dict()}"
         )
     return min(min_gap, inner)

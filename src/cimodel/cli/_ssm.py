@@ -130,7 +130,7 @@ def sample(
         "seed": seed,
         "mode_weights": w.tolist(),
         "draws_rejected": [] if drawn is None else [
-            {"mode_weights": list(rw), "self_intersecting_pairs": n} for rw, n in drawn.rejected],
+            {"mode_weights": list(rw), "reason": why} for rw, why in drawn.rejected],
         "model": {"name": model.metadata.get("name"), "file": str(model_file) if model_file else "default",
                   "synthetic": model.metadata.get("synthetic")},
         "config": {"clip": clip, "bound_sd": 3.0},

@@ -127,9 +127,9 @@ class ShapeSample:
     ----------
     weights : (k,) float
         SD units, within the bound.
-    rejected : tuple of (weights, n_pairs)
-        Earlier draws of the same seed, rejected because their lumen intersects itself
-        (``n_pairs`` intersecting triangle pairs); empty for most seeds.
+    rejected : tuple of (weights, reason)
+        Earlier draws of the same seed, rejected as no anatomy (``reason`` says why: the
+        lumen intersects itself, or reaches the modiolar axis); empty for most seeds.
     """
 
     weights: np.ndarray
@@ -288,11 +288,14 @@ class ShapeModel:
         bound : float
             Truncation of every weight, in SD units.
         valid : bool
-            Reject a draw whose lumen surface intersects itself and draw again from the same
-            generator. A linear combination of valid training shapes can bring two turns of
-            the duct into contact near ±3 SD (5 of the first 200 patients of batch seed
-            2018): such an instance is not an anatomy and cannot be meshed. The first valid
-            draw of a seed is kept, so seeds whose first draw is valid are unaffected.
+            Reject a draw that is not an anatomy and draw again from the same generator:
+            its lumen intersects itself (a linear combination of valid training shapes can
+            bring two turns into contact near ±3 SD), or it comes closer to the modiolar
+            axis than the generator's own limit, :data:`~cimodel.anatomy.generator.MIN_BONE_MM`
+            (the bony core vanishes; the volume mesh cannot fill it with sound
+            tetrahedra). Of the first 200 patients of batch seed 2018, 5 and 2 draws were
+            rejected for these reasons. The first valid draw of a seed is kept, so seeds
+            whose first draw is valid are unaffected.
         max_draws : int
             Give up (ShapeModelError) after this many draws.
 
@@ -301,12 +304,10 @@ class ShapeModel:
         ShapeSample
             The weights and the draws rejected before them.
         """
-        from ..geometry.intersections import find_intersections
-
         if isinstance(max_draws, bool) or not isinstance(max_draws, (int, np.integer)) or max_draws < 1:
             raise ShapeModelError(f"max_draws: expected an integer >= 1, got {max_draws!r}")
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        rejected: list[tuple[tuple[float, ...], int]] = []
+        rejected: list[tuple[tuple[float, ...], str]] = []
         for _ in range(int(max_draws)):
             w = rng.standard_normal(self.n_modes)
             bad = np.abs(w) > bound
@@ -315,16 +316,33 @@ class ShapeModel:
                 bad = np.abs(w) > bound
             if not valid:
                 return ShapeSample(w, ())
-            lumen = self.instance_surface(w, bound=bound)
-            pairs = len(find_intersections(lumen.points, lumen.faces).pairs)
-            if pairs == 0:
+            reason = self._invalid(w, bound)
+            if reason is None:
                 return ShapeSample(w, tuple(rejected))
-            logger.info("shape draw rejected: its lumen intersects itself (%d triangle pairs)", pairs)
-            rejected.append((tuple(float(x) for x in w), pairs))
+            logger.info("shape draw rejected: %s", reason)
+            rejected.append((tuple(float(x) for x in w), reason))
         raise ShapeModelError(
-            f"seed {seed!r}: no draw of {max_draws} within ±{bound} SD gave a lumen free of "
-            "self-intersections"
+            f"seed {seed!r}: no draw of {max_draws} within ±{bound} SD gave a valid anatomy "
+            f"(the last: {rejected[-1][1]})"
         )
+
+    def _invalid(self, w: np.ndarray, bound: float) -> str | None:
+        """Why the instance for weights ``w`` is not an anatomy, or None."""
+        from ..anatomy.generator import MIN_BONE_MM
+        from ..geometry.intersections import find_intersections
+
+        lumen = self.instance_surface(w, bound=bound)
+        pairs = len(find_intersections(lumen.points, lumen.faces).pairs)
+        if pairs:
+            return f"its lumen intersects itself ({pairs} pairs of triangles)"
+        if self.has_cochlea:
+            axis = np.asarray(self.instance(w, bound=bound).landmarks["modiolar_axis"])
+            d = (axis[-1] - axis[0]) / np.linalg.norm(axis[-1] - axis[0])
+            v = lumen.points - axis[0]
+            r = float(np.linalg.norm(v - np.outer(v @ d, d), axis=1).min())
+            if r < MIN_BONE_MM:
+                return f"its lumen comes {r:.3f} mm from the modiolar axis (limit {MIN_BONE_MM} mm)"
+        return None
 
     # ------------------------------------------------------------------ projection
     def project(self, shape: Cochlea | np.ndarray, *, n_modes: int | None = None, align: bool = True):
