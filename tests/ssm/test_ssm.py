@@ -194,9 +194,8 @@ def test_a_draw_whose_lumen_reaches_the_modiolar_axis_is_rejected():
 
     def axis_distance(w):
         c = model.instance(w)
-        axis = np.asarray(c.landmarks["modiolar_axis"])
-        d = (axis[-1] - axis[0]) / np.linalg.norm(axis[-1] - axis[0])
-        v = c.lumen.points - axis[0]
+        p, d = c.modiolar_axis
+        v = c.lumen.points - p
         return np.linalg.norm(v - np.outer(v @ d, d), axis=1).min()
 
     seed = patient_seed(2018, 74)  # its first draw leaves 0.008 mm of bone at the modiolus

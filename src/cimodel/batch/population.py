@@ -42,7 +42,7 @@ COLUMNS: Mapping[str, tuple[tuple[str, ...], str, str]] = {
     "q_min": (("mesh", "quality", "min"), "", "Q_tet minimum"),
     "q_p01": (("mesh", "quality", "p01"), "", "Q_tet 1st percentile"),
     "time_s": (("timing_s", "total"), "s", "time per model"),
-    "draws_rejected": (("draws_rejected",), "", "shape draws rejected (self-intersecting lumen)"),
+    "draws_rejected": (("draws_rejected",), "", "shape draws rejected as no anatomy (reasons in summary.json)"),
 }
 
 #: The paper's Results (section 3), mean and SD, where it gives them.

@@ -1,7 +1,7 @@
 """Triangle/triangle intersection of a surface soup (self-intersections included).
 
 Used to check a shape-model instance before it becomes a patient
-(:meth:`cimodel.ssm.ShapeModel.sample_weights`) and the volume model's surface soup before
+(:meth:`cimodel.ssm.ShapeModel.sample`) and the volume model's surface soup before
 it is meshed (:mod:`cimodel.volume.surfaces`).
 
 References

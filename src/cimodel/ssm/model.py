@@ -331,14 +331,14 @@ class ShapeModel:
         from ..anatomy.generator import MIN_BONE_MM
         from ..geometry.intersections import find_intersections
 
-        lumen = self.instance_surface(w, bound=bound)
+        shape = self.instance(w, bound=bound) if self.has_cochlea else None
+        lumen = shape.lumen if shape is not None else self.instance_surface(w, bound=bound)
         pairs = len(find_intersections(lumen.points, lumen.faces).pairs)
         if pairs:
             return f"its lumen intersects itself ({pairs} pairs of triangles)"
-        if self.has_cochlea:
-            axis = np.asarray(self.instance(w, bound=bound).landmarks["modiolar_axis"])
-            d = (axis[-1] - axis[0]) / np.linalg.norm(axis[-1] - axis[0])
-            v = lumen.points - axis[0]
+        if shape is not None:
+            c, d = shape.modiolar_axis
+            v = lumen.points - c
             r = float(np.linalg.norm(v - np.outer(v @ d, d), axis=1).min())
             if r < MIN_BONE_MM:
                 return f"its lumen comes {r:.3f} mm from the modiolar axis (limit {MIN_BONE_MM} mm)"

@@ -909,9 +909,8 @@ def build_surface_soup(model: ModelSurfaces, options: SoupOptions | None = None)
     t0 = time.perf_counter()
     # Inputs, the projected ring and the cut array on the 2^-30 mm grid (see _on_grid): the
     # cap triangulation amplifies a last-bit difference of its boundary to about 1e-6 mm.
-    cochlea = TriSurface(_on_grid(model.cochlea.points), model.cochlea.faces, model.cochlea.regions)
-    e_in = model.electrode
-    el = ElectrodeSurface(_on_grid(e_in.points), e_in.faces, e_in.face_bodies, e_in.contact_channel)
+    cochlea = replace(model.cochlea, points=_on_grid(model.cochlea.points))
+    el = replace(model.electrode, points=_on_grid(model.electrode.points))
     rw = _round_window(cochlea)
     c_pts = cochlea.points.copy()
     ring = rw.ring
