@@ -217,6 +217,25 @@ def _insert_with_margin(insert_array, cochlea, config: GenerateConfig, model, mo
     raise last
 
 
+#: The libraries whose versions decide the numbers of a model (recorded in summary.json).
+_SOFTWARE = ("numpy", "scipy", "gmsh", "manifold3d", "meshio")
+
+
+def _software() -> dict[str, str]:
+    """Python's and the numerical libraries' versions: the same seed gives the same mesh bit
+    for bit only with the same ones (gmsh above all)."""
+    import platform
+    from importlib import metadata
+
+    out = {"python": platform.python_version()}
+    for name in _SOFTWARE:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:  # pragma: no cover - a dependency not installed
+            out[name] = "not installed"
+    return out
+
+
 def _trajectory_measures(implanted, cochlea) -> tuple[float, float]:
     """Length (mm) and turns of the insertion trajectory inside the round window, as the
     paper's Results report them (20.84 ± 1.64 mm, 1.80 ± 0.08 turns over 25 shapes)."""
@@ -354,6 +373,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
     traj_len, traj_turns = _trajectory_measures(implanted, cochlea)
     summary = {
         "version": __version__,
+        "software": _software(),
         "synthetic": bool(model.metadata.get("synthetic", False)),
         "seed": config.seed,
         "mode_weights": np.asarray(w).tolist(),

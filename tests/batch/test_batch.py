@@ -146,16 +146,14 @@ def _case_signature(case_dir: Path):
     return s, m.points, m.cells_dict["tetra"]
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "known defect: after rounding the soup to its grid this passed 5 of 5 runs here and 8 of 8 "
-    "patients matched, but a clean-clone CI run still got 48,209 against 48,337 nodes for patient "
-    "0; the cause is not found yet; the assertions stay exact"))
 def test_dask_cluster_and_local_processes_give_identical_models(tmp_path):
     """A real LocalCluster of two worker processes, reached through its scheduler address,
     against two local worker processes: the same seed gives the same models, bit for bit.
 
-    Patient 1 of seed 11 is the case that differed before the soup was rounded to its grid:
-    one coordinate one bit apart in the Dask worker, 47,634 nodes against 47,723."""
+    Patient 1 of seed 11 differed twice before: once by one bit of one soup coordinate in
+    the Dask worker (47,634 nodes against 47,723; the soup is now rounded to a grid), and
+    once because the local side's meshing child compiled the package's bytecode while the
+    Dask side's read it (48,209 against 48,337; the child now ignores bytecode caches)."""
     from distributed import LocalCluster
 
     cfg = dict(n=2, seed=11, base=SMALL)

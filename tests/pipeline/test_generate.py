@@ -54,6 +54,8 @@ def test_generate_writes_every_file(mean_model):
     assert {"nodes", "tetrahedra", "labels", "quality", "intersections"} <= set(s["mesh"])
     assert {"total", "anatomy", "insertion", "fibers", "mesh", "export"} <= set(s["timing_s"])
     assert s["synthetic"] is True
+    import gmsh
+    assert s["software"]["gmsh"] == gmsh.__version__ and s["software"]["numpy"] == np.__version__
     _check_model(s, full=True)
     mat = json.loads((out / "materials.json").read_text())
     assert "bone" in json.dumps(mat) and "version" in json.dumps(mat).lower()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -187,6 +188,28 @@ def test_same_input_gives_identical_mesh(full_case, full_result):
     np.testing.assert_array_equal(again.mesh.points, full_result.mesh.points)
     np.testing.assert_array_equal(again.mesh.tets, full_result.mesh.tets)
     np.testing.assert_array_equal(again.mesh.labels, full_result.mesh.labels)
+
+
+def test_meshing_child_does_not_depend_on_the_bytecode_caches(full_case, tmp_path, monkeypatch):
+    """The meshing child (``options.isolate``) run on the installed package and on a copy
+    of it that has no bytecode gives the same mesh, and writes no bytecode. (A child that
+    compiled a module allocated differently from one that read its cache, and the same
+    task gave 48,209 nodes against 48,337.)"""
+    import shutil
+
+    import cimodel
+    from cimodel.volume.quality import tetrahedron_quality
+
+    opts = MeshingOptions(quality=tetrahedron_quality)  # cimodel's own: meshed in the child
+    first = mesh_model(full_case.surfaces, opts)
+    copy = tmp_path / "site"
+    shutil.copytree(Path(cimodel.__file__).parent, copy / "cimodel",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    monkeypatch.setenv("PYTHONPATH", str(copy))
+    again = mesh_model(full_case.surfaces, opts)
+    assert not list(copy.rglob("*.pyc"))
+    np.testing.assert_array_equal(again.mesh.points, first.mesh.points)
+    np.testing.assert_array_equal(again.mesh.tets, first.mesh.tets)
 
 
 # --------------------------------------------------------------------------------------

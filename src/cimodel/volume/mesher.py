@@ -493,9 +493,16 @@ def _fill_isolated(task: Mapping) -> dict:
     a mesh made inside a long-lived process depends on what the process did before. A
     fresh process that only reads the task and meshes it has the same heap every time:
     the same soup gives the same mesh, bit for bit, in a CLI run, a worker process or a
-    Dask worker. It costs about half a second. (The soup itself is made identical across
-    processes by rounding its coordinates, see
-    :func:`~cimodel.volume.surfaces.build_surface_soup`.)
+    Dask worker. (The soup itself is made identical across processes by rounding its
+    coordinates, see :func:`~cimodel.volume.surfaces.build_surface_soup`.)
+
+    "The same heap every time" includes the imports: a child that compiles a module from
+    source allocates differently from one that reads its cached bytecode, and that alone
+    changed a mesh (48,209 against 48,337 nodes, the same task). Whether bytecode exists
+    depends on the environment (``PYTHONDONTWRITEBYTECODE``, a fresh checkout, an earlier
+    child having written it), so the child ignores every bytecode cache and writes none
+    (``-B -X pycache_prefix=`` a directory that does not exist): it always compiles the
+    same sources the same way. That costs about 0.45 s; the whole child about a second.
     """
     import os
     import pickle
@@ -522,7 +529,9 @@ def _fill_isolated(task: Mapping) -> dict:
         src, dst = os.path.join(tmp, "task.pkl"), os.path.join(tmp, "result.pkl")
         with open(src, "wb") as fh:
             fh.write(payload)
-        proc = subprocess.run([sys.executable, "-m", "cimodel.volume._fill_process", src, dst],
+        no_cache = os.path.join(tmp, "no-bytecode")  # never created: every import compiles
+        proc = subprocess.run([sys.executable, "-B", "-X", f"pycache_prefix={no_cache}",
+                               "-m", "cimodel.volume._fill_process", src, dst],
                               env=env, capture_output=True, text=True, cwd=tmp,
                               preexec_fn=_no_address_randomisation)
         if proc.returncode != 0 or not os.path.exists(dst):
