@@ -153,7 +153,7 @@ def test_dask_cluster_and_local_processes_give_identical_models(tmp_path):
     Patient 1 of seed 11 differed twice before: once by one bit of one soup coordinate in
     the Dask worker (47,634 nodes against 47,723; the soup is now rounded to a grid), and
     once because the local side's meshing child compiled the package's bytecode while the
-    Dask side's read it (48,209 against 48,337; the child now ignores bytecode caches)."""
+    Dask side's read it (48,209 against 48,337; the child now always compiles cimodel)."""
     from distributed import LocalCluster
 
     cfg = dict(n=2, seed=11, base=SMALL)

@@ -1,7 +1,9 @@
-"""``python -m cimodel.volume._fill_process TASK RESULT``: fill a surface soup in a fresh process.
+"""Fill a surface soup in a fresh process: ``_main(TASK, RESULT)``.
 
-Used by :func:`cimodel.volume.mesher._fill_isolated`; reads the pickled task, writes the
-pickled result (or the MeshingError raised), nothing else.
+Started by :func:`cimodel.volume.mesher._fill_isolated` (through its ``_CHILD`` program, which
+sets the bytecode handling before cimodel is imported; ``python -m
+cimodel.volume._fill_process TASK RESULT`` also works, without that); reads the pickled task,
+writes the pickled result (or the MeshingError raised), nothing else.
 """
 
 import pickle

@@ -485,6 +485,14 @@ def _no_address_randomisation() -> None:
         pass
 
 
+#: The meshing child's program (``python -B -c _CHILD TASK RESULT NO_CACHE``): the installed
+#: libraries first, with their bytecode; then cimodel, compiled from source every time.
+_CHILD = ("import sys, pickle, numpy, gmsh\n"
+          "sys.pycache_prefix = sys.argv.pop()\n"
+          "from cimodel.volume._fill_process import _main\n"
+          "sys.exit(_main(sys.argv[1], sys.argv[2]))\n")
+
+
 def _fill_isolated(task: Mapping) -> dict:
     """:func:`fill_volumes` in a fresh Python process with a minimal environment.
 
@@ -500,9 +508,12 @@ def _fill_isolated(task: Mapping) -> dict:
     source allocates differently from one that reads its cached bytecode, and that alone
     changed a mesh (48,209 against 48,337 nodes, the same task). Whether bytecode exists
     depends on the environment (``PYTHONDONTWRITEBYTECODE``, a fresh checkout, an earlier
-    child having written it), so the child ignores every bytecode cache and writes none
-    (``-B -X pycache_prefix=`` a directory that does not exist): it always compiles the
-    same sources the same way. That costs about 0.45 s; the whole child about a second.
+    child having written it), so the child writes none (``-B``) and, once numpy and gmsh
+    are imported, ignores every bytecode cache (``sys.pycache_prefix`` set to a directory
+    that does not exist): it always compiles cimodel's own modules from the same sources.
+    numpy's, gmsh's and the standard library's bytecode is what their installation (or
+    the calling process, which imported them first) wrote, and the child never changes it.
+    Compiling only cimodel's modules costs about 0.05 s; compiling everything cost 0.7 s.
     """
     import os
     import pickle
@@ -529,9 +540,8 @@ def _fill_isolated(task: Mapping) -> dict:
         src, dst = os.path.join(tmp, "task.pkl"), os.path.join(tmp, "result.pkl")
         with open(src, "wb") as fh:
             fh.write(payload)
-        no_cache = os.path.join(tmp, "no-bytecode")  # never created: every import compiles
-        proc = subprocess.run([sys.executable, "-B", "-X", f"pycache_prefix={no_cache}",
-                               "-m", "cimodel.volume._fill_process", src, dst],
+        no_cache = os.path.join(tmp, "no-bytecode")  # never created: cimodel's imports compile
+        proc = subprocess.run([sys.executable, "-B", "-c", _CHILD, src, dst, no_cache],
                               env=env, capture_output=True, text=True, cwd=tmp,
                               preexec_fn=_no_address_randomisation)
         if proc.returncode != 0 or not os.path.exists(dst):
