@@ -124,6 +124,34 @@ def test_resume_skips_finished_and_failed_cases_and_runs_the_rest(tmp_path, monk
     assert [c["case"] for c in man["cases"]] == [f"patient-{i:04d}/{k}" for i in range(4) for k in ("full", "out-2")]
 
 
+def test_eta_counts_only_the_cases_this_run_finished(tmp_path, monkeypatch):
+    """A resumed batch reports its skipped cases at once; the ETA must not take them as
+    finished in no time. Each fake case takes 0.05 s, so the ETA after the k-th case of
+    this run is at least 0.05 s times the cases left."""
+    from cimodel.batch.runner import BatchProgress
+    from cimodel.cli._batch import _clock
+
+    fake = _fake_generate()
+
+    def slow(config, out, **kw):
+        time.sleep(0.05)
+        return fake(config, out, **kw)
+
+    monkeypatch.setattr(cimodel.pipeline, "generate", slow)
+    out = tmp_path / "pop"
+    run_batch(BatchConfig(n=4, seed=0, workers=0, base=SMALL), out)
+    seen = []
+    run_batch(BatchConfig(n=10, seed=0, workers=0, base=SMALL), out, progress=seen.append)
+    assert [p.skipped for p in seen] == [4] * 6 and [p.done for p in seen] == list(range(5, 11))
+    for k, p in enumerate(seen, start=1):
+        assert p.eta_s == pytest.approx(p.elapsed_s / k * (6 - k))
+        assert p.eta_s >= 0.04 * (6 - k)  # counting the skipped ones as run gives far less
+    assert seen[-1].eta_s == 0.0
+    nothing_yet = BatchProgress(done=4, failed=0, total=10, skipped=4, record={}, elapsed_s=3.0)
+    assert nothing_yet.eta_s is None
+    assert [_clock(None), _clock(59.6), _clock(3725)] == ["-:--:--", "0:01:00", "1:02:05"]
+
+
 def test_a_folder_of_another_batch_or_in_use_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(cimodel.pipeline, "generate", _fake_generate())
     out = tmp_path / "pop"

@@ -161,6 +161,19 @@ class BatchProgress:
     total: int
     skipped: int
     record: Mapping[str, Any]
+    elapsed_s: float = 0.0
+
+    @property
+    def eta_s(self) -> float | None:
+        """Seconds left: this run's wall time per case it finished, times the cases left.
+
+        Only the cases this run finished count (not those skipped as already done, which a
+        resumed batch reports at once), so the estimate already includes the parallelism.
+        None before this run has finished a case."""
+        ran = self.done + self.failed - self.skipped
+        if ran <= 0:
+            return None
+        return self.elapsed_s / ran * (self.total - self.done - self.failed)
 
 
 @dataclass(frozen=True, repr=False)
@@ -367,7 +380,8 @@ def run_batch(config: BatchConfig, out: str | os.PathLike,
                 logger.warning("%s failed: %s", case["case"], str(case["error"]).splitlines()[0])
             if progress is not None:
                 progress(BatchProgress(done=counts["done"], failed=counts["failed"], total=len(cases),
-                                       skipped=skipped, record=dict(case)))
+                                       skipped=skipped, record=dict(case),
+                                       elapsed_s=time.perf_counter() - t_start))
 
         specs = {c["case"]: _spec(config, out, c) for c in todo}
         with _signals_raise():

@@ -12,7 +12,6 @@ from rich.progress import (
     Progress,
     TextColumn,
     TimeElapsedColumn,
-    TimeRemainingColumn,
 )
 
 from ..errors import ConfigError
@@ -53,13 +52,16 @@ def batch(
                       workers=workers, scheduler=scheduler, base=base, pictures=pictures,
                       retry_failed=retry_failed)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("[red]{task.fields[failed]} failed"), TimeElapsedColumn(), TextColumn("ETA"),
-                  TimeRemainingColumn(), console=console, transient=False) as bar:
-        task = bar.add_task("models", total=None, failed=0)
+                  TextColumn("[red]{task.fields[failed]} failed"), TimeElapsedColumn(),
+                  TextColumn("ETA {task.fields[eta]}"), console=console, transient=False) as bar:
+        # The ETA is the batch's own (this run's wall time per finished case): rich's estimate
+        # averages the last 30 s, which holds one or two cases, and counts the cases a
+        # resumed batch skips as finished in no time.
+        task = bar.add_task("models", total=None, failed=0, eta=_clock(None))
 
         def progress(p) -> None:
             bar.update(task, total=p.total, completed=p.done + p.failed, failed=p.failed,
-                       description=f"models ({p.record['case']})")
+                       description=f"models ({p.record['case']})", eta=_clock(p.eta_s))
 
         res = run_batch(cfg, out, progress=progress)
         bar.update(task, total=len(res.cases), completed=res.n_done + res.n_failed, description="models")
@@ -67,3 +69,11 @@ def batch(
         f"{res.n_done} done, {res.n_failed} failed of {len(res.cases)} cases; this run built {res.ran} in "
         f"{res.elapsed_s:.0f} s ({res.models_per_minute:.1f} models/min) -> {out}/population.html"
     )
+
+
+def _clock(seconds: float | None) -> str:
+    """``H:MM:SS``, or ``-:--:--`` when not known yet."""
+    if seconds is None:
+        return "-:--:--"
+    m, sec = divmod(int(round(seconds)), 60)
+    return f"{m // 60}:{m % 60:02d}:{sec:02d}"
