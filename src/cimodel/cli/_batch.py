@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from datetime import timedelta
 from pathlib import Path
 from typing import Optional
 
@@ -73,7 +74,4 @@ def batch(
 
 def _clock(seconds: float | None) -> str:
     """``H:MM:SS``, or ``-:--:--`` when not known yet."""
-    if seconds is None:
-        return "-:--:--"
-    m, sec = divmod(int(round(seconds)), 60)
-    return f"{m // 60}:{m % 60:02d}:{sec:02d}"
+    return "-:--:--" if seconds is None else str(timedelta(seconds=round(seconds)))

@@ -513,7 +513,7 @@ def _fill_isolated(task: Mapping) -> dict:
     that does not exist): it always compiles cimodel's own modules from the same sources.
     numpy's, gmsh's and the standard library's bytecode is what their installation (or
     the calling process, which imported them first) wrote, and the child never changes it.
-    Compiling only cimodel's modules costs about 0.05 s; compiling everything cost 0.7 s.
+    Compiling only cimodel's modules costs about 0.05 s; compiling everything cost 0.45-0.7 s.
     """
     import os
     import pickle
