@@ -5,7 +5,13 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEMO := build/demo
 
-.PHONY: install demo test test-slow bench lint clean
+.PHONY: install demo test test-slow acceptance bench lint clean
+
+# Three tiers of tests (markers in pyproject.toml): the default suite (`make test`, under
+# 5 minutes on 2 cores), the slow acceptance tests CI also runs (`make test-slow`, under
+# 20 minutes), and the population-scale studies run by hand (`make acceptance`). Each prints
+# its slowest tests.
+DURATIONS := --durations=15 --durations-min=1.0
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -22,10 +28,13 @@ demo: $(STAMP)
 	@echo "demo written to $(DEMO)/ (open $(DEMO)/report.html)"
 
 test: $(STAMP)
-	$(BIN)/pytest -m "not slow"
+	$(BIN)/pytest -m "not slow and not acceptance" $(DURATIONS)
 
 test-slow: $(STAMP)
-	$(BIN)/pytest -m slow || [ $$? -eq 5 ]
+	$(BIN)/pytest -m "slow and not acceptance" $(DURATIONS) || [ $$? -eq 5 ]
+
+acceptance: $(STAMP)
+	$(BIN)/pytest -m acceptance $(DURATIONS) || [ $$? -eq 5 ]
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py --out BENCHMARKS.md

@@ -1,5 +1,7 @@
 """Acceptance over 1000 generator samples with the default priors (issue: foundation)."""
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -10,11 +12,14 @@ from helpers import trimesh_checks, turn_chunk_contacts
 N = 1000
 
 
-@pytest.fixture(scope="module")
-def population():
+N_FAST = 40  # the default suite checks the per-sample properties on the first 40 samples
+
+
+@functools.lru_cache(maxsize=2)
+def _population(n: int):
     cochleae, measures, same_faces, volumes = [], [], [], []
     first = None
-    for seed in range(N):
+    for seed in range(n):
         c = sample_cochlea(seed)
         first = first or c
         measures.append(measure_cochlea(c))
@@ -26,8 +31,21 @@ def population():
     return cochleae, measures, np.array(same_faces), np.array(volumes)
 
 
-def test_population_means_match_anatomy(population):
-    _, ms, _, _ = population
+@pytest.fixture(scope="module", params=[N_FAST, pytest.param(N, marks=pytest.mark.slow)],
+                ids=lambda n: f"{n}_samples")
+def population(request):
+    """The first ``n`` generator samples (1000 in the slow tier, which takes about a minute)."""
+    return _population(request.param)
+
+
+@pytest.fixture(scope="module")
+def full_population():
+    return _population(N)
+
+
+@pytest.mark.slow
+def test_population_means_match_anatomy(full_population):
+    _, ms, _, _ = full_population
     cdl_oc = np.mean([m.cdl_oc_mm for m in ms])
     cdl_lw = np.mean([m.cdl_lw_mm for m in ms])
     turns = np.mean([m.turns for m in ms])
@@ -59,7 +77,7 @@ def test_every_sample_watertight_and_manifold(population):
         assert trimesh_checks(c.lumen)["volume"] and trimesh_checks(c.scala_tympani)["volume"]
 
 
-@pytest.mark.slow
+@pytest.mark.acceptance
 def test_every_sample_free_of_self_intersections():
     r = Resolution()
     for seed in range(N):
@@ -68,15 +86,17 @@ def test_every_sample_free_of_self_intersections():
         assert turn_chunk_contacts(c.scala_tympani, r.st_sections, r.st_floor + r.st_roof) == 0, seed
 
 
-def test_first_samples_free_of_self_intersections(population):
-    cochleae, _, _, _ = population
+@pytest.mark.parametrize("n_samples", [8, pytest.param(40, marks=pytest.mark.slow)])
+def test_first_samples_free_of_self_intersections(n_samples):
     r = Resolution()
-    for seed, c in enumerate(cochleae[:40]):
+    for seed in range(n_samples):
+        c = sample_cochlea(seed)
         assert turn_chunk_contacts(c.lumen, r.lumen_sections, r.lumen_profile) == 0, seed
 
 
-def test_st_profile_within_20pct_of_mhh(population):
-    cochleae, _, _, _ = population
+@pytest.mark.slow
+def test_st_profile_within_20pct_of_mhh(full_population):
+    cochleae, _, _, _ = full_population
     cmp = compare_st_profile(cochleae)
     rel = cmp.at_reference_mm / cmp.reference_mm - 1.0
     assert np.all(np.abs(rel) <= 0.20), rel

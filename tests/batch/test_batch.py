@@ -45,7 +45,11 @@ def test_bad_batch_config(kwargs, message):
         BatchConfig(**kwargs)
 
 
-def test_cli_batch_bad_input(tmp_path, capsys):
+def test_cli_batch_bad_input(tmp_path, capsys, monkeypatch):
+    import cimodel.batch.runner
+
+    # nothing listens on port 1: a refused connection, retried until the timeout (20 s by default)
+    monkeypatch.setattr(cimodel.batch.runner, "SCHEDULER_TIMEOUT_S", 2.0)
     out = tmp_path / "pop"
     assert main(["batch", "--n", "2", "--out", str(out), "--insertions", "full,5"]) == 1
     assert main(["batch", "--n", "2", "--out", str(out), "--electrode", "NOPE", "--workers", "0"]) == 1
@@ -174,6 +178,7 @@ def _case_signature(case_dir: Path):
     return s, m.points, m.cells_dict["tetra"]
 
 
+@pytest.mark.slow  # 2 patients built 4 times and a LocalCluster: 40 s on 2 cores
 def test_dask_cluster_and_local_processes_give_identical_models(tmp_path):
     """A real LocalCluster of two worker processes, reached through its scheduler address,
     against two local worker processes: the same seed gives the same models, bit for bit.

@@ -13,7 +13,7 @@ from cimodel.insertion.patient import (
 )
 from cimodel.insertion.pipeline import INSERTION_KEYS, insert_array
 from cimodel.insertion.reference import reference_insertion
-from cimodel.ssm import default_model
+from cimodel.ssm import default_model, default_model_path
 
 
 @pytest.fixture(scope="module")
@@ -52,12 +52,29 @@ def test_clear_of_wall_moves_points_inside(model):
         clear_of_wall(lumen, pts, np.full(len(pts), 5.0), iterations=5)
 
 
-def test_reference_insertion_is_shipped_for_flex28(model):
-    ref = reference_insertion(model, "FLEX28")
+def _check_flex28_reference(ref):
     assert ref.design == "FLEX28" and ref.metadata["stopped_by"] == "depth"
     assert ref.depth_mm[-1] == pytest.approx(28.0)
     assert np.all(np.diff(ref.force_N[10:]) > -0.05 * ref.force_N.max())  # rising overall
     assert ref.metadata["max_gap_mm"] < 0.005  # penalty contact: µm overlaps at high force
+
+
+def test_reference_insertion_is_shipped_for_flex28(model, monkeypatch):
+    import cimodel.insertion.reference as reference
+
+    def no_simulation(*args, **kwargs):
+        raise AssertionError("the shipped reference insertion was not found")
+
+    monkeypatch.setattr(reference, "simulate_reference", no_simulation)
+    _check_flex28_reference(reference_insertion(model, "FLEX28", model_path=default_model_path()))
+
+
+@pytest.mark.slow  # the rod simulation itself: 16 s on 2 cores
+def test_reference_insertion_simulated_again_matches_the_shipped_one(model):
+    ref = reference_insertion(model, "FLEX28")  # no model path: simulated now (and cached)
+    _check_flex28_reference(ref)
+    shipped = reference_insertion(model, "FLEX28", model_path=default_model_path())
+    np.testing.assert_allclose(ref.trajectory, shipped.trajectory, atol=1e-6)
 
 
 def test_full_insertion_of_the_mean(model):
@@ -79,12 +96,12 @@ def _patients(model, n):
     return [model.instance(model.sample_weights(seed)) for seed in range(n)]
 
 
-@pytest.mark.parametrize("n_patients", [8])
+@pytest.mark.parametrize("n_patients", [2, pytest.param(8, marks=pytest.mark.slow)])
 def test_random_patients_full_and_partial(model, n_patients):
     _check_patients(model, _patients(model, n_patients))
 
 
-@pytest.mark.slow
+@pytest.mark.acceptance
 def test_50_random_patients_full_and_partial(model):
     _check_patients(model, _patients(model, 50))
 

@@ -77,6 +77,7 @@ def test_every_format_reads_back(mean_model, fname):
     assert np.array_equal(key(back), key(mesh))
 
 
+@pytest.mark.slow  # two full builds of seed 3: 110 s on 2 cores
 def test_same_seed_same_mesh():
     a = build_model(GenerateConfig(seed=3, fibers=0))
     b = build_model(GenerateConfig(seed=3, fibers=0))
@@ -85,6 +86,7 @@ def test_same_seed_same_mesh():
     np.testing.assert_array_equal(a.mesh.labels, b.mesh.labels)
 
 
+@pytest.mark.slow  # a full build, 18 s; the rejection itself is tested fast in tests/ssm
 def test_a_patient_whose_first_draw_intersects_itself_is_drawn_again_and_built():
     # Before shape draws were checked, this patient failed in the mesher ("218 pairs of
     # triangles intersect (cochlea|bone (itself))"); now it is drawn again, and says so.
@@ -122,6 +124,19 @@ def test_cli_generate_bad_arguments(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
+def test_cli_generate_mean_patient(tmp_path):
+    """The command line end to end on the mean patient, a partial insertion (fast twin of
+    test_cli_generate)."""
+    out = tmp_path / "p"
+    assert main(["generate", "--contacts-out", "2", "--fibers", "10", "--formats", "vtu",
+                 "--no-pictures", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["seed"] is None and s["insertion"]["channels_outside"] == [11, 12]
+    assert (out / "mesh.vtu").is_file() and not (out / "mesh.msh").exists()
+    _check_model(s, full=False)
+
+
+@pytest.mark.slow  # 37 s on 2 cores; test_cli_generate_mean_patient is its fast twin
 def test_cli_generate(tmp_path):
     out = tmp_path / "p"
     assert main(["generate", "--seed", "4", "--contacts-out", "2", "--fibers", "10", "--formats", "vtu",
@@ -132,21 +147,20 @@ def test_cli_generate(tmp_path):
     _check_model(s, full=False)
 
 
-@pytest.mark.slow
-def test_25_random_patients_full_and_partial():
-    """As the paper: 25 random patients, FLEX28, full insertion and 1, 2, 3 contacts out.
+def _paper_study(n_patients: int, max_failures: int) -> None:
+    """As the paper: random patients ``0 … n_patients - 1``, FLEX28, full insertion and 1, 2,
+    3 contacts out, in two worker processes.
 
     Every model that is built meets the acceptance (labels, volumes, no intersections,
     quality). A case may still fail with a named cimodel error (a cochlea too short for the
-    requested partial insertion, a mesher refusal): at most 3 of the 100 (the batch study of
-    25 × 4 other patients in the README built 100 of 100). Two worker processes.
+    requested partial insertion, a mesher refusal): at most ``max_failures``.
     """
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
     from cimodel.pipeline import summary_or_error
 
-    cases = [(seed, k) for seed in range(25) for k in (None, 1, 2, 3)]
+    cases = [(seed, k) for seed in range(n_patients) for k in (None, 1, 2, 3)]
     configs = [GenerateConfig(seed=seed, fibers=0, contacts_out=k) for seed, k in cases]
     with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
         results = list(pool.map(summary_or_error, configs))
@@ -157,9 +171,24 @@ def test_25_random_patients_full_and_partial():
             continue
         full = k is None and summary["insertion"]["contacts_outside"] == 0
         _check_model(summary, full=full)
-    assert len(failures) <= 3, failures
+    assert len(failures) <= max_failures, failures
 
 
+@pytest.mark.acceptance
+def test_25_random_patients_full_and_partial():
+    """The paper's study in full: 25 patients × 4 insertions, at most 3 of the 100 failing
+    (the batch study of 25 × 4 other patients in the README built 100 of 100)."""
+    _paper_study(25, max_failures=3)
+
+
+@pytest.mark.slow
+def test_3_random_patients_full_and_partial():
+    """A representative of the paper's study for CI: its first 3 patients × 4 insertions,
+    every one built."""
+    _paper_study(3, max_failures=0)
+
+
+@pytest.mark.slow  # a surface fit and a full build: 39 s on 2 cores
 def test_generate_from_a_fit(tmp_path, capsys):
     """`generate --from-fit` builds the fitted patient: its weights, its pose recorded."""
     from cimodel.fit import fit_surface, write_fit

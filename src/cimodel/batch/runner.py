@@ -59,6 +59,8 @@ logger = logging.getLogger(__name__)
 
 #: Insertions a batch can ask for: full, or 1, 2, 3 basal contacts outside.
 INSERTIONS = ("full", "1", "2", "3")
+#: How long to try to reach a Dask scheduler before the batch is refused (s).
+SCHEDULER_TIMEOUT_S = 20.0
 #: A case that was running in this many crashed worker pools is recorded as failed.
 _MAX_POOL_CRASHES = 2
 #: Serialises cases within one process (a Dask worker with several threads): gmsh is one
@@ -495,7 +497,7 @@ def _run_dask(address: str, todo: Sequence[dict[str, Any]], specs: Mapping[str, 
     except ImportError as exc:  # pragma: no cover - a dependency
         raise ConfigError("scheduler: dask.distributed is not installed") from exc
     try:
-        client = Client(address, timeout="20s", set_as_default=False)
+        client = Client(address, timeout=f"{SCHEDULER_TIMEOUT_S}s", set_as_default=False)
     except (OSError, TimeoutError) as exc:
         raise ConfigError(f"scheduler: cannot reach a dask scheduler at {address!r} ({exc})") from exc
     token = uuid.uuid4().hex[:8]
