@@ -159,11 +159,16 @@ class GenerateConfig:
 
 @dataclass(frozen=True, repr=False)
 class GenerateResult:
-    """What ``generate`` built: the products of every stage, and the summary."""
+    """What ``generate`` built: the products of every stage, and the summary.
+
+    ``soup`` is the surface soup handed to the volume mesher (its triangles are faces of
+    ``mesh``).
+    """
 
     cochlea: Any
     implanted: Any
     fibers: Any
+    soup: Any
     mesh: Any
     mesh_report: Any
     materials: Any
@@ -407,7 +412,8 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
             "note": "the model is in the shape model's frame; this pose maps it onto the fitted image"},
         "timing_s": timing,
     }
-    return GenerateResult(cochlea=cochlea, implanted=implanted, fibers=bundle, mesh=mesh, mesh_report=report,
+    return GenerateResult(cochlea=cochlea, implanted=implanted, fibers=bundle, soup=result.soup, mesh=mesh,
+                          mesh_report=report,
                           materials=materials, stimulation=stimulation, summary=summary)
 
 
