@@ -5,13 +5,47 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+import uuid
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-from .errors import ConfigError
+from .errors import ConfigError, ExportError
 
-__all__ = ["staged_files", "staged_dir"]
+__all__ = ["atomic_file", "staged_files", "staged_dir"]
+
+
+@contextmanager
+def atomic_file(path: str | os.PathLike, *, suffix: str | None = None, fsync: bool = False) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success rename it onto ``path``.
+
+    The temporary file is hidden, unique and on the same file system (so the rename is
+    atomic), and its name ends with ``suffix`` (default: the suffix of ``path``), for
+    libraries that choose the format by extension (or append one, as ``numpy.savez``).
+    It is not created: the body writes it. On any exception it is removed and ``path`` is
+    left untouched (an existing file keeps its old content). Missing folders are created.
+    ``fsync`` flushes the file to disk before the rename (for a manifest that must survive a
+    crash of the machine).
+
+    Raises
+    ------
+    ExportError
+        If the body wrote no file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    end = path.suffix if suffix is None else suffix
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp{end}")
+    try:
+        yield tmp
+        if not tmp.is_file():
+            raise ExportError(f"the writer produced no file for {str(path)!r}")
+        if fsync:
+            with open(tmp, "rb") as fh:
+                os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 @contextmanager

@@ -8,7 +8,16 @@ import numpy as np
 
 from .errors import ConfigError
 
-__all__ = ["as_points", "as_faces", "as_frames", "check_positive", "check_range"]
+__all__ = ["as_points", "as_faces", "as_frames", "as_point", "as_axis", "check_positive", "check_range",
+           "show_value"]
+
+
+def show_value(value: object) -> str:
+    """A short text for a user value in an error message (arrays as lists)."""
+    try:
+        return repr(np.asarray(value, dtype=np.float64).tolist())
+    except (TypeError, ValueError):
+        return repr(value)
 
 
 def _shape_text(shape: tuple[int | None, ...]) -> str:
@@ -81,3 +90,35 @@ def check_range(value: float, name: str, lo: float, hi: float, *, unit: str = ""
         u = f" {unit}" if unit else ""
         raise ConfigError(f"{name}: expected a value in [{lo}, {hi}]{u}, got {value!r}")
     return v
+
+
+def as_point(value: Any, name: str) -> np.ndarray:
+    """Return ``value`` as a finite ``(3,) float64`` point (mm) or raise :class:`ConfigError`."""
+    try:
+        p = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        p = None
+    if p is None or p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ConfigError(f"{name}: expected a finite point of shape (3,), got {show_value(value)}")
+    return p
+
+
+def as_axis(value: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """A ``(point, unit direction)`` pair from ``(2, 3)`` array-like input."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(
+            f"{name}: expected (point, direction), two 3-vectors, got {show_value(value)}"
+        ) from exc
+    if arr.shape != (2, 3):
+        raise ConfigError(
+            f"{name}: expected (point, direction), two 3-vectors (shape (2, 3)), "
+            f"got shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name}: expected finite values, got {arr.tolist()}")
+    norm = float(np.linalg.norm(arr[1]))
+    if norm == 0.0:
+        raise ConfigError(f"{name}: expected a non-zero direction, got {arr[1].tolist()}")
+    return arr[0].copy(), arr[1] / norm

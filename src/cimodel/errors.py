@@ -2,7 +2,8 @@
 
 Every error the library raises on bad input is a :class:`CimodelError`, so a caller (the
 CLI, a batch runner) can catch one type. Messages name the parameter, what was expected and
-what was given.
+what was given. Code that reacts to a failure (the pipeline's retries) catches a subclass,
+never a message text: the subclasses below are the failures the pipeline reacts to.
 """
 
 from __future__ import annotations
@@ -14,6 +15,10 @@ __all__ = [
     "ShapeModelError",
     "InsertionError",
     "MeshingError",
+    "DuctTooNarrowError",
+    "QualityError",
+    "RoundWindowPlaneError",
+    "IntersectionError",
     "ExportError",
 ]
 
@@ -40,6 +45,40 @@ class InsertionError(CimodelError):
 
 class MeshingError(CimodelError):
     """Volume or surface meshing failed or missed its quality thresholds."""
+
+
+class DuctTooNarrowError(InsertionError):
+    """The scala tympani is too narrow for the array with the requested fluid film between
+    array and wall (the pipeline tries a thinner film)."""
+
+
+class QualityError(MeshingError):
+    """The tetrahedra miss their quality thresholds after every optimiser (the pipeline
+    moves the array by a few hundredths of a millimetre and meshes again)."""
+
+
+class RoundWindowPlaneError(MeshingError):
+    """A carrier triangle lies in the round-window plane after snapping, which would leave a
+    ring of the mesh in that plane (the pipeline moves the array and meshes again)."""
+
+
+class IntersectionError(MeshingError):
+    """Surfaces of the model cross each other or themselves (two turns in contact, an array
+    folding on itself, an array through the wall).
+
+    Attributes
+    ----------
+    kinds : dict of str to int
+        Pairs of intersecting triangles by the bodies on either side of them, e.g.
+        ``{"silicone|cochlea (itself)": 3}``.
+    """
+
+    def __init__(self, message: str, kinds: dict[str, int] | None = None) -> None:
+        super().__init__(message)
+        self.kinds = dict(kinds or {})
+
+    def __reduce__(self):
+        return type(self), (str(self), self.kinds)
 
 
 class ExportError(CimodelError, ValueError):

@@ -9,7 +9,6 @@ sibling first and moved into place at the end, so a failed run leaves no half-wr
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import os
 import time
@@ -21,8 +20,9 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from ._files import staged_dir
+from ._json import dumps
 from ._version import __version__
-from .errors import ConfigError, MeshingError
+from .errors import ConfigError, DuctTooNarrowError, QualityError, RoundWindowPlaneError
 
 __all__ = ["GenerateConfig", "GenerateResult", "generate", "build_model", "FORMATS", "DEFAULTS_SOURCES"]
 
@@ -205,8 +205,6 @@ def _electrode_surface(implanted):
 def _insert_with_margin(insert_array, cochlea, config: GenerateConfig, model, model_path):
     """Insert with the configured fluid film between array and wall, thinner where the
     scala tympani is too narrow for it (down to the insertion's own 0.01 mm)."""
-    from .errors import InsertionError
-
     margins = [m for m in (config.wall_margin_mm, 0.04, 0.02, 0.01) if m <= config.wall_margin_mm]
     last = None
     for m in margins:
@@ -214,9 +212,7 @@ def _insert_with_margin(insert_array, cochlea, config: GenerateConfig, model, mo
             return insert_array(cochlea, config.electrode, depth_mm=config.depth_mm,
                                 contacts_out=config.contacts_out, insertion=config.insertion,
                                 model=model, model_path=model_path, wall_margin_mm=m)
-        except InsertionError as exc:
-            if "too narrow" not in str(exc):
-                raise
+        except DuctTooNarrowError as exc:
             logger.info("fluid film of %.2f mm does not fit: %s", m, exc)
             last = exc
     raise last
@@ -244,7 +240,7 @@ def _software() -> dict[str, str]:
 def _trajectory_measures(implanted, cochlea) -> tuple[float, float]:
     """Length (mm) and turns of the insertion trajectory inside the round window, as the
     paper's Results report them (20.84 ± 1.64 mm, 1.80 ± 0.08 turns over 25 shapes)."""
-    from .insertion.placement import cochlear_angles
+    from .anatomy.measures import cochlear_angles
 
     s = np.asarray(implanted.trajectory_s)
     inside = np.asarray(implanted.trajectory)[s <= implanted.entry_s][::-1]  # window to tip
@@ -342,13 +338,11 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
         try:
             result = mesh_model(ModelSurfaces(cochlea=lumen_for_mesh, electrode=es), options)
             break
-        except MeshingError as exc:
+        except (RoundWindowPlaneError, QualityError) as exc:
             # Two failures a slightly different array position cures: a mesh ring in the
             # round-window plane, and (rarely, about 1 case in 30) a few slivers the
             # optimisers cannot fix where the cut array meets the cap.
-            retry = ("round-window plane after snapping" in str(exc)
-                     or "misses the thresholds" in str(exc))
-            if not retry or shift == -0.12:
+            if shift == -0.12:
                 raise
             logger.info("meshing failed (%s); retrying with the array moved", exc)
     mesh, report = result.mesh, result.report
@@ -452,7 +446,7 @@ def generate(config: GenerateConfig, out: str | os.PathLike, *, pictures: bool =
             write_report(tmp, res, summary)
             summary["timing_s"]["report"] = time.perf_counter() - t2
         summary["timing_s"]["total"] = sum(v for k, v in summary["timing_s"].items() if k != "total")
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+        (tmp / "summary.json").write_text(dumps(summary, indent=2) + "\n")
         if pictures:
             from .render.report import write_report_html
 

@@ -33,11 +33,11 @@ def test_surfaces_closed_and_outward(mean_cochlea):
 def test_scala_tympani_inside_lumen(mean_cochlea):
     import pyvista as pv
 
-    from cimodel.render.scenes import to_pyvista
+    from cimodel.geometry.vtk_objects import polydata
 
     # the ST centreline is inside the lumen (VTK's enclosed-points test); the ST is about half
     pts = pv.PolyData(mean_cochlea.landmarks["st_centreline"][1:-1])
-    sel = pts.select_interior_points(to_pyvista(mean_cochlea.lumen), check_surface=True)
+    sel = pts.select_interior_points(polydata(mean_cochlea.lumen), check_surface=True)
     assert sel["selected_points"].all()
     ratio = mean_cochlea.scala_tympani.volume / mean_cochlea.lumen.volume
     assert 0.45 < ratio < 0.65

@@ -237,7 +237,7 @@ def test_second_call_loads_identical_arrays_and_corrupt_files_are_rebuilt(
     assert first.info["cache"] == "miss"
     files = list(Path(tmp_path, "electrodes").glob("*.npz"))
     assert len(files) == 1 and files[0].name.startswith("FLEX20-")
-    assert not list(Path(tmp_path, "electrodes").glob(".tmp-*"))  # no temp file left
+    assert not list(Path(tmp_path, "electrodes").glob(".*"))  # no temp file left
 
     second = mesh_electrode(d, target_triangles=8000)
     assert second.info["cache"] == "hit"

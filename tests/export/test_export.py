@@ -553,7 +553,7 @@ def test_read_rejects_files_without_tetrahedra(tmp_path):
 
 def test_register_custom_format(tmp_path, small_mesh):
     def writer(path, mesh, *, materials=None, stimulation=None, scale=1.0):
-        with export._registry.atomic_path(path) as tmp:
+        with export.atomic_file(path) as tmp:
             np.savez(tmp, points=mesh.points * scale, tets=mesh.tets, labels=mesh.labels)
 
     def reader(path):

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from cimodel.anatomy import build_cochlea
+from cimodel.anatomy.measures import cochlear_angles
 from cimodel.errors import ConfigError, ExportError, GeometryError
 from cimodel.fibers import (
     DEFAULT_COMPARTMENTS,
@@ -30,7 +31,6 @@ from cimodel.fibers import (
 )
 from cimodel.geometry.curves import nearest_on_polyline, resample_uniform
 from cimodel.geometry.surface import TriSurface
-from cimodel.insertion.placement import cochlear_angles
 from cimodel.ssm import default_model
 
 GREENWOOD_BASE_HZ = 165.4 * (10**2.1 - 0.88)  # x = 1 (base): about 20.7 kHz

@@ -7,15 +7,15 @@ import SimpleITK as sitk
 
 from cimodel.anatomy import sample_cochlea
 from cimodel.cli import main
+from cimodel.fit import correspond_surface, label_image_surface
 from cimodel.geometry.surface import TriSurface
-from cimodel.render.scenes import to_pyvista
+from cimodel.geometry.vtk_objects import polydata
 from cimodel.ssm import load_shape_model
-from cimodel.ssm.correspondence import correspond_surface, label_image_surface
 
 
 def _remeshed(cochlea, seed=0):
     """Other vertices, other triangles, shuffled order."""
-    m = to_pyvista(cochlea.lumen).subdivide(1).decimate(0.7)
+    m = polydata(cochlea.lumen).subdivide(1).decimate(0.7)
     perm = np.random.default_rng(seed).permutation(m.n_points)
     faces = np.argsort(perm)[np.asarray(m.faces).reshape(-1, 4)[:, 1:]]
     return TriSurface(np.asarray(m.points)[perm], faces)
@@ -28,7 +28,7 @@ def _label_image(cochlea, path, h=0.05):
     lo = pts.min(axis=0) - 0.3
     dims = np.ceil((pts.max(axis=0) + 0.3 - lo) / h).astype(int) + 1
     ref = pv.ImageData(dimensions=tuple(int(d) for d in dims), spacing=(h, h, h), origin=tuple(lo))
-    mask = to_pyvista(cochlea.lumen).voxelize_binary_mask(reference_volume=ref)
+    mask = polydata(cochlea.lumen).voxelize_binary_mask(reference_volume=ref)
     arr = np.asarray(mask.point_data["mask"], dtype=np.uint8).reshape(dims[::-1])
     img = sitk.GetImageFromArray(arr * 3)  # label value 3
     img.SetSpacing((h, h, h))
@@ -66,7 +66,7 @@ def test_build_from_uncorresponded_segmentations(tmp_path):
     errs = []
     for i in range(len(seeds)):
         f = next(tmp_path.glob(f"ear{i}.*"))
-        from cimodel.ssm.correspondence import _read_segmentation
+        from cimodel.fit.correspondence import _read_segmentation
 
         x = correspond_surface(_read_segmentation(f))
         errs.append(np.linalg.norm(x - truths[i], axis=1).mean())

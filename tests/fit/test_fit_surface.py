@@ -10,7 +10,7 @@ from cimodel.errors import ConfigError, GeometryError
 from cimodel.fit import fit_surface, load_fit, random_pose, surface_distances, write_fit
 from cimodel.fit.synthetic import _transform_cochlea
 from cimodel.geometry.surface import TriSurface
-from cimodel.render.scenes import to_pyvista
+from cimodel.geometry.vtk_objects import polydata
 from cimodel.ssm import default_model
 
 
@@ -41,7 +41,7 @@ def test_recovers_posed_instance(seed, kind):
 
 def test_any_connectivity_remeshed():
     _, _, truth = _posed(2, max_deg=15.0)
-    m = to_pyvista(truth.lumen).subdivide(1).decimate(0.8)  # other vertices, other triangles
+    m = polydata(truth.lumen).subdivide(1).decimate(0.8)  # other vertices, other triangles
     perm = np.random.default_rng(0).permutation(m.n_points)
     inv = np.argsort(perm)
     faces = inv[np.asarray(m.faces).reshape(-1, 4)[:, 1:]]

@@ -4,7 +4,7 @@ measures (issue: electrode arrays and virtual insertion)."""
 import numpy as np
 import pytest
 
-from cimodel.errors import ConfigError, InsertionError
+from cimodel.errors import ConfigError, DuctTooNarrowError, InsertionError
 from cimodel.insertion.patient import (
     clear_of_wall,
     from_section_coordinates,
@@ -48,7 +48,7 @@ def test_clear_of_wall_moves_points_inside(model):
     r = np.full(len(pts), 0.1)
     moved = clear_of_wall(lumen, pts, r, margin_mm=0.01)
     assert np.all(lumen.gap(moved) + r <= 1e-9)
-    with pytest.raises(InsertionError, match="too narrow"):
+    with pytest.raises(DuctTooNarrowError, match="too narrow"):
         clear_of_wall(lumen, pts, np.full(len(pts), 5.0), iterations=5)
 
 

@@ -11,6 +11,7 @@ import re
 import numpy as np
 import pytest
 
+from cimodel.anatomy.measures import cochlear_angles
 from cimodel.errors import ConfigError, InsertionError
 from cimodel.geometry.curves import arc_length, curve_length, nearest_on_polyline, point_at
 from cimodel.geometry.frames import validate_frames
@@ -19,7 +20,6 @@ from cimodel.insertion.placement import (
     Placement,
     angular_insertion_depth,
     area_change,
-    cochlear_angles,
     contact_measures,
     length_change_percent,
     max_penetration,

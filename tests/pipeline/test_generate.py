@@ -213,3 +213,34 @@ def test_generate_from_a_fit(tmp_path, capsys):
     assert main(["generate", "--from-fit", str(tmp_path / "nothing"), "--out", str(tmp_path / "x")]) == 1
     assert "from_fit: expected a fit folder with fit.json" in capsys.readouterr().err.replace("\n", " ")
     assert not (tmp_path / "x").exists()
+
+
+def test_the_fluid_film_is_thinned_on_the_error_type_not_its_words():
+    """The pipeline reacts to DuctTooNarrowError whatever it says, and to nothing else."""
+    import pickle
+
+    from cimodel.errors import DuctTooNarrowError, InsertionError, IntersectionError
+    from cimodel.pipeline import _insert_with_margin
+
+    tried = []
+
+    def narrow_above(limit, exc_type):
+        def insert(cochlea, electrode, *, wall_margin_mm, **kw):
+            tried.append(wall_margin_mm)
+            if wall_margin_mm > limit:
+                raise exc_type("some other words")
+            return wall_margin_mm
+        return insert
+
+    cfg = GenerateConfig()
+    assert _insert_with_margin(narrow_above(0.03, DuctTooNarrowError), None, cfg, None, None) == 0.02
+    assert tried == [0.06, 0.04, 0.02]
+    tried.clear()
+    with pytest.raises(InsertionError, match="some other words"):  # another insertion failure
+        _insert_with_margin(narrow_above(0.03, InsertionError), None, cfg, None, None)
+    assert tried == [0.06]
+    with pytest.raises(DuctTooNarrowError):  # thinner than 0.01 mm is not tried
+        _insert_with_margin(narrow_above(0.0, DuctTooNarrowError), None, cfg, None, None)
+    # the typed errors survive the trip from a worker process
+    back = pickle.loads(pickle.dumps(IntersectionError("x", kinds={"a x b": 2})))
+    assert type(back) is IntersectionError and back.kinds == {"a x b": 2} and str(back) == "x"

@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("gmsh")
 pytest.importorskip("scipy")
 
-from cimodel.errors import ConfigError, MeshingError  # noqa: E402
+from cimodel.errors import ConfigError, IntersectionError, MeshingError  # noqa: E402
 from cimodel.geometry.surface import TriSurface  # noqa: E402
 from cimodel.volume.mesh import LABEL_NAMES  # noqa: E402
 from cimodel.volume.mesher import (  # noqa: E402
@@ -290,6 +290,10 @@ def test_intersecting_input_is_refused():
     with pytest.raises(MeshingError, match="pairs of triangles intersect") as err:
         mesh_model(case.surfaces, FAST)
     assert "cochlea|bone" in str(err.value) and "silicone|cochlea" in str(err.value)
+    assert isinstance(err.value, IntersectionError)  # typed: the kinds are data, not text
+    assert any("cochlea|bone" in k for k in err.value.kinds)
+    assert any("silicone|cochlea" in k for k in err.value.kinds)
+    assert sum(err.value.kinds.values()) == int(str(err.value).split("soup: ")[1].split()[0])
 
 
 def test_round_window_must_be_flat(full_case):

@@ -13,7 +13,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from cimodel.errors import ConfigError, MeshingError
+from cimodel.errors import ConfigError, MeshingError, QualityError
 from cimodel.volume import TetMesh
 from cimodel.volume.mesh import tet_volumes
 from cimodel.volume.quality import (
@@ -260,6 +260,7 @@ def test_check_quality_names_every_missed_criterion():
     rep = quality_report(bad)
     with pytest.raises(MeshingError) as info:
         check_quality(rep)
+    assert isinstance(info.value, QualityError)
     assert str(info.value) == (
         "mesh quality Q_tet (eq. 6) over 7 tetrahedra misses its thresholds: "
         "mean 0.7211 < 0.8; min 0.00228 < 0.1; p01 0.0526 < 0.4 "

@@ -7,7 +7,7 @@ import numpy as np
 
 from ..errors import GeometryError
 from .generator import LANDMARK_NAMES, Cochlea, Resolution, build_cochlea, lateral_wall_radius
-from .measures import CochleaMeasures, measure_cochlea
+from .measures import CochleaMeasures, cochlear_angles, measure_cochlea
 from .parameters import (
     DEFAULT_PRIORS,
     MHH_ST_PROFILE,
@@ -27,6 +27,7 @@ __all__ = [
     "Prior",
     "Resolution",
     "build_cochlea",
+    "cochlear_angles",
     "lateral_wall_radius",
     "measure_cochlea",
     "parameters_from_mapping",

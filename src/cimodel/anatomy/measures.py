@@ -9,23 +9,22 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .._validation import as_axis, as_point, as_points
+from ..errors import ConfigError
+from ..geometry.curves import arc_length, curve_length
 from .generator import Cochlea
 
 __all__ = [
     "CochleaMeasures",
+    "cochlear_angles",
+    "wrapped_cochlear_angles",
     "measure_cochlea",
     "cochlear_frame",
     "escude_cdl_lw",
-    "polyline_length",
     "st_equivalent_diameter",
     "compare_st_profile",
     "ProfileComparison",
 ]
-
-
-def polyline_length(points: np.ndarray) -> float:
-    """Length (mm) of a polyline ``(k, 3)``."""
-    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
 
 
 def escude_cdl_lw(a_value_mm: float, angle_deg: float) -> float:
@@ -103,8 +102,8 @@ def measure_cochlea(cochlea: Cochlea) -> CochleaMeasures:
     b_val = _radius_at(ang, r, 90.0) + _radius_at(ang, r, 270.0)
     lumen_z = cochlea.lumen.points @ m[2, :3] + m[2, 3]
     return CochleaMeasures(
-        cdl_oc_mm=polyline_length(cochlea.landmarks["organ_of_corti"]),
-        cdl_lw_mm=polyline_length(cochlea.landmarks["lateral_wall"]),
+        cdl_oc_mm=curve_length(cochlea.landmarks["organ_of_corti"]),
+        cdl_lw_mm=curve_length(cochlea.landmarks["lateral_wall"]),
         a_value_mm=a_val,
         b_value_mm=b_val,
         height_mm=float(lumen_z.max() - lumen_z.min()),
@@ -135,7 +134,7 @@ def st_equivalent_diameter(cochlea: Cochlea) -> tuple[np.ndarray, np.ndarray]:
     tang = np.gradient(centres, axis=0)
     tang /= np.linalg.norm(tang, axis=1, keepdims=True)
     area = np.abs(np.einsum("ij,ij->i", area_vec, tang))
-    depth = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centres, axis=0), axis=1))])
+    depth = arc_length(centres)
     return depth, np.sqrt(4.0 * area / np.pi)
 
 
@@ -172,3 +171,57 @@ def compare_st_profile(cochleae) -> ProfileComparison:
     at = np.interp(ref[:, 0] / MHH_PATH_LENGTH_MM, frac, rows.mean(axis=0))
     return ProfileComparison(frac, rows, ref[:, 0], ref[:, 1], at, MHH_ST_PROFILE,
                              MHH_PATH_LENGTH_MM, np.array(lengths))
+
+
+def wrapped_cochlear_angles(points: np.ndarray, modiolar_axis, round_window) -> np.ndarray:
+    """Angle (rad) of each point about the modiolar axis from the round-window direction,
+    wrapped to (-π, π].
+
+    Parameters
+    ----------
+    points : (n, 3) float, mm
+    modiolar_axis : ((3,), (3,)) float, mm
+        A point on the axis and its direction.
+    round_window : (3,) float, mm
+    """
+    a0, ad = as_axis(modiolar_axis, "modiolar_axis")
+    rw = as_point(round_window, "round_window") - a0
+    u0 = rw - np.dot(rw, ad) * ad
+    if np.linalg.norm(u0) <= 1e-9:
+        raise ConfigError("round_window: expected a point off the modiolar axis, got one on it")
+    u0 /= np.linalg.norm(u0)
+    w0 = np.cross(ad, u0)
+    q = np.asarray(points, dtype=np.float64) - a0
+    return np.arctan2(q @ w0, q @ u0)
+
+
+def cochlear_angles(
+    path: np.ndarray,
+    *,
+    modiolar_axis: tuple[np.ndarray, np.ndarray] | np.ndarray,
+    round_window: np.ndarray,
+) -> np.ndarray:
+    """Angular position (degrees) along a path running from the round window to the apex.
+
+    Cochlear coordinates: ``z`` along the modiolar axis, 0° in the direction of the round
+    window seen from the axis, angles unwrapped along the path and signed so that they
+    grow from its first to its last point (which fixes left and right ears alike).
+
+    Parameters
+    ----------
+    path : (n, 3) float, mm
+        Ordered points, densely enough that consecutive points are less than 180° apart.
+    modiolar_axis : ((3,), (3,)) float, mm
+        A point on the modiolar axis and its direction.
+    round_window : (3,) float, mm
+        The round window (its centre).
+
+    Returns
+    -------
+    (n,) float, degrees
+        The first value is in ``(-180, 180]``.
+    """
+    pts = as_points(path, "path")
+    theta = np.unwrap(wrapped_cochlear_angles(pts, modiolar_axis, round_window))
+    sense = 1.0 if theta[-1] >= theta[0] else -1.0
+    return np.degrees(sense * theta)

@@ -21,11 +21,11 @@ moves a finished folder into place in one step, so a folder is either whole or a
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from .._files import atomic_file
+from .._json import dumps
 from .._version import __version__
 from ..errors import ConfigError
 
@@ -41,17 +41,8 @@ def write_manifest(out: Path, batch: Mapping[str, Any], cases: Iterable[Mapping[
     doc = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "cimodel_version": __version__,
            "batch": dict(batch), "cases": [dict(c) for c in cases]}
     target = Path(out) / MANIFEST
-    fd, tmp = tempfile.mkstemp(prefix=".manifest-", suffix=".json", dir=out)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(doc, fh, indent=1, default=float)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_file(target, fsync=True) as tmp:
+        tmp.write_text(dumps(doc, indent=1) + "\n")
     return target
 
 

@@ -12,13 +12,12 @@ import html
 import io
 import json
 import logging
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .._files import atomic_file
 from .._version import __version__
 
 __all__ = ["COLUMNS", "PAPER", "population_rows", "population_stats", "write_population"]
@@ -103,14 +102,8 @@ def population_stats(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, d
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_file(path) as tmp:
+        tmp.write_bytes(data)
 
 
 def _plot(path: Path, rows: Sequence[Mapping[str, Any]], synthetic: bool = True) -> None:

@@ -48,6 +48,7 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from .._json import dumps
 from ..errors import CimodelError, ConfigError
 from ..pipeline import FORMATS, GenerateConfig
 from .manifest import case_is_done, read_manifest, write_manifest
@@ -151,7 +152,7 @@ class BatchConfig:
         """The settings a resumed batch must share with the one that started the folder."""
         ident = {"seed": int(self.seed), "insertions": list(self.insertions),
                  "generate": self.base.as_dict(), "pictures": bool(self.pictures)}
-        return json.loads(json.dumps(ident, default=float))  # as the manifest holds it
+        return json.loads(dumps(ident))  # as the manifest holds it
 
 
 @dataclass(frozen=True)

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from rich.console import Console
 
 from .._files import staged_dir as _staged_dir
 from .._files import staged_files  # noqa: F401  (re-exported for the commands)
+from .._json import dumps
 from ..errors import ConfigError
 
 console = Console(stderr=False, highlight=False)
@@ -27,24 +26,8 @@ def parse_weights(text: str) -> list[float]:
         ) from exc
 
 
-def to_jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): to_jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [to_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    if hasattr(value, "items"):
-        return {str(k): to_jsonable(v) for k, v in value.items()}
-    return value
-
-
 def write_json(path: Path, data: Any) -> None:
-    path.write_text(json.dumps(to_jsonable(data), indent=2) + "\n")
+    path.write_text(dumps(data, indent=2) + "\n")
 
 
 def staged_dir(target: Path):

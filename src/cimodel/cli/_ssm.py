@@ -46,7 +46,7 @@ def build(
     if shapes is not None and segmentations is not None:
         raise ConfigError("--shapes / --segmentations: expected at most one of them, got both")
     if segmentations is not None:
-        from ..ssm.correspondence import build_model_from_segmentations
+        from ..fit import build_model_from_segmentations
 
         model = build_model_from_segmentations(segmentations, alignment=alignment, variance_kept=variance)
     elif shapes is not None:

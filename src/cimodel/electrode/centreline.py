@@ -25,6 +25,7 @@ import scipy.sparse.linalg as spla
 
 from .._validation import as_faces, as_points, check_positive
 from ..errors import ConfigError, GeometryError
+from ..geometry.curves import arc_length
 from ..geometry.surface import TriSurface
 
 __all__ = [
@@ -228,7 +229,7 @@ def heat_centreline(surface: TriSurface, tip_vertices: Any, base_vertices: Any, 
         w = w if w.sum() > 0 else np.ones_like(w)
         ends.append((w[:, None] * pts[idx]).sum(axis=0) / w.sum())
     line = np.vstack([ends[0], rings[good], ends[1]])
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
+    s = arc_length(line)
     return line, s
 
 

@@ -32,7 +32,6 @@ import logging
 import math
 import os
 import re
-import tempfile
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -42,6 +41,7 @@ from typing import Any, Iterator, Literal, Mapping
 
 import numpy as np
 
+from .._files import atomic_file
 from .._validation import as_faces, as_points
 from .._version import __version__
 from ..errors import ConfigError, MeshingError
@@ -318,15 +318,8 @@ def _cache_file(design: ElectrodeDesign, key: str) -> Path:
 
 def _save_cache(path: Path, key: str, arrays: Mapping[str, Any]) -> None:
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, key=np.array(key), **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_file(path, suffix=".npz") as tmp:
+            np.savez(tmp, key=np.array(key), **arrays)
         logger.debug("cached electrode mesh in %s", path)
     except OSError as exc:
         logger.warning("could not write the electrode mesh cache %s: %s", path, exc)

@@ -7,9 +7,12 @@
 ``export.write(path, mesh, format=None, materials=None, stimulation=None, **opts)`` picks
 the format from the name or the extension; ``export.read(path)`` returns a
 :class:`~cimodel.volume.TetMesh`. Each format module registers itself on import; gmsh,
-meshio and h5py are imported only when a file is written or read.
+meshio and h5py are imported only when a file is written or read. A writer of a new format
+writes through :func:`atomic_file` (a temporary file renamed into place), so that a failed
+write leaves no half-written file.
 """
 
+from .._files import atomic_file
 from . import gmsh_msh, materials_json, meshio_formats  # noqa: F401  (register formats)
 from ._registry import (
     Format,
@@ -25,6 +28,7 @@ from .materials_json import MaterialsFile, read_materials_json, write_materials_
 
 __all__ = [
     "Format",
+    "atomic_file",
     "register_format",
     "deregister_format",
     "formats",

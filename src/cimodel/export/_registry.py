@@ -4,9 +4,9 @@ Modelled on meshio's registry (``register_format("abaqus", [".inp"], read, {...}
 :func:`write` and :func:`read` dispatch on an explicit format name or on the file
 extension, and an unknown name raises :class:`ExportError` listing the valid ones.
 
-Also holds the helpers every writer shares: :func:`atomic_path` and :func:`staging_dir`
-(write to a temporary name in the target directory, then rename, so that a failed write
-leaves no half-written file), and :func:`file_metadata` (the provenance record each file
+Also holds the helpers every writer shares: :func:`staging_dir` (a temporary folder in the
+target directory for formats of several files; single files go through
+:func:`cimodel._files.atomic_file`, so that a failed write leaves no half-written file), and :func:`file_metadata` (the provenance record each file
 carries: cimodel version, label names, materials and stimulation).
 """
 
@@ -15,7 +15,6 @@ from __future__ import annotations
 import inspect
 import json
 import logging
-import os
 import shutil
 import time
 import uuid
@@ -39,7 +38,6 @@ __all__ = [
     "format_for_path",
     "write",
     "read",
-    "atomic_path",
     "staging_dir",
     "file_metadata",
     "metadata_json",
@@ -116,7 +114,7 @@ def register_format(
         longest matching ending wins (``".materials.json"`` before ``".json"``).
     writer : callable or None
         ``writer(path, mesh, *, materials, stimulation, **options) -> None``. It must write
-        ``path`` completely or not at all (see :func:`atomic_path`), and record
+        ``path`` completely or not at all (see :func:`~cimodel._files.atomic_file`), and record
         :func:`file_metadata` in the file.
     reader : callable or None
         ``reader(path) -> TetMesh``.
@@ -340,25 +338,6 @@ def _temp_name(path: Path, kind: str, suffix: str | None = None) -> Path:
     # ending like the target so that libraries that pick the format by extension still work.
     end = path.suffix if suffix is None else suffix
     return path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.{kind}{end}")
-
-
-@contextmanager
-def atomic_path(path: Path, suffix: str | None = None) -> Iterator[Path]:
-    """Yield a temporary path next to ``path``; rename it to ``path`` on success.
-
-    The temporary name ends with ``suffix`` (default: the suffix of ``path``), for libraries
-    that choose the format by extension. On any exception the temporary file is removed
-    and ``path`` is left untouched (an existing file keeps its old content).
-    """
-    tmp = _temp_name(Path(path), "tmp", suffix)
-    try:
-        yield tmp
-        if not tmp.is_file():
-            raise ExportError(f"the writer produced no file for {str(path)!r}")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 @contextmanager

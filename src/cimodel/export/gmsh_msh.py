@@ -34,11 +34,11 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from .._files import atomic_file
 from ..errors import ExportError
 from ..materials.tables import MaterialTable, Stimulation
 from ..volume.mesh import LABEL_NAMES, TetMesh
 from ._registry import (
-    atomic_path,
     file_metadata,
     label_names_from_metadata,
     metadata_json,
@@ -229,7 +229,7 @@ def write_msh(
     pieces = label_boundaries(mesh) if boundaries else []
     outer_tag = max(OUTER_BOUNDARY_TAG, max(ids, default=0) + 1)
 
-    with atomic_path(path, suffix=".msh") as tmp, _gmsh_session() as gmsh:
+    with atomic_file(path, suffix=".msh") as tmp, _gmsh_session() as gmsh:
         model = gmsh.model
         for s, (_a, _b, _faces) in enumerate(pieces, start=1):
             model.addDiscreteEntity(2, s)

@@ -35,11 +35,12 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .._files import atomic_file
 from .._version import __version__
 from ..errors import ConfigError, ExportError
 from ..materials.tables import Material, MaterialTable, Stimulation
 from ..volume.mesh import TetMesh
-from ._registry import atomic_path, register_format
+from ._registry import register_format
 
 __all__ = ["MaterialsFile", "write_materials_json", "read_materials_json"]
 
@@ -187,7 +188,7 @@ def write_materials_json(
     if not (p.parent if str(p.parent) else Path(".")).is_dir():
         raise ExportError(f"path: the directory {str(p.parent)!r} does not exist")
     try:
-        with atomic_path(p) as tmp:
+        with atomic_file(p) as tmp:
             tmp.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     except OSError as exc:
         raise ExportError(f"writing {str(p)!r} failed: {exc}") from exc

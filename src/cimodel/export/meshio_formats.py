@@ -26,13 +26,13 @@ from typing import Any
 
 import numpy as np
 
+from .._files import atomic_file
 from .._version import __version__
 from ..errors import ExportError
 from ..materials.tables import MaterialTable, Stimulation
 from ..volume.mesh import LABEL_NAMES, TetMesh
 from ._registry import (
     METADATA_TAG,
-    atomic_path,
     file_metadata,
     label_names_from_metadata,
     metadata_json,
@@ -173,7 +173,7 @@ def write_vtu(
     meshio = _meshio()
     m = _fresh_meshio_mesh(mesh, cell_data=_cell_data(mesh, materials))
     meta = file_metadata(mesh, "vtu", materials, stimulation)
-    with atomic_path(path) as tmp:
+    with atomic_file(path) as tmp:
         meshio.vtu.write(str(tmp), m, binary=binary, compression=compression if binary else None)
         _append_xml_comment(tmp, meta)
 
@@ -291,7 +291,7 @@ def write_inp(
         raise ExportError(f"inp: label names {bad} are not valid Abaqus set names")
     m = _fresh_meshio_mesh(mesh, cell_sets=sets)
     text = metadata_json(file_metadata(mesh, "inp", materials, stimulation))
-    with atomic_path(path) as tmp:
+    with atomic_file(path) as tmp:
         meshio.abaqus.write(str(tmp), m, float_fmt=float_fmt)
         with open(tmp, "a", encoding="ascii") as fh:
             fh.write(f"** written by cimodel v{__version__}\n")

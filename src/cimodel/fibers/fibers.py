@@ -77,9 +77,9 @@ from scipy.interpolate import BSpline, make_interp_spline
 from .._validation import as_points
 from .._version import __version__
 from ..anatomy.generator import Cochlea
+from ..anatomy.measures import cochlear_angles
 from ..errors import ConfigError, GeometryError
 from ..geometry.curves import arc_length, as_curve, resample_at
-from ..insertion.placement import cochlear_angles
 
 __all__ = [
     "DEFAULT_COMPARTMENTS",
@@ -456,7 +456,7 @@ def sample_fiber(
     # Arc length by a dense chord sum, inverted by linear interpolation.
     tt = np.linspace(0.0, 1.0, _ARC_SAMPLES)
     dense = spline(tt)
-    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))))
+    arc = arc_length(dense)
     length = float(arc[-1])
     if n_nodes is None:
         n = max(MIN_COMPARTMENTS, int(math.ceil(length / float(spacing_mm) - 1e-9)) + 1)

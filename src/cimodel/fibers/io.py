@@ -23,14 +23,16 @@ import csv
 import io as _io
 import json
 import os
-import tempfile
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
+from .._files import atomic_file
+from .._json import dumps
 from .._version import __version__
 from ..errors import CimodelError, ExportError
+from ..geometry.vtk_objects import pyvista
 from .fibers import FiberBundle, sample_fiber
 
 __all__ = ["read_fibers_csv", "read_fibers_vtp", "write_fibers_csv", "write_fibers_vtp"]
@@ -46,14 +48,6 @@ _CSV_COLUMNS = (
 )
 
 
-def _pyvista():
-    """pyvista, imported on first use (offscreen-safe: EGL unless the user chose otherwise)."""
-    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
-    import pyvista
-
-    return pyvista
-
-
 def _check_bundle(bundle: object) -> FiberBundle:
     if not isinstance(bundle, FiberBundle):
         raise ExportError(f"bundle: expected a FiberBundle, got {type(bundle).__name__}")
@@ -67,31 +61,8 @@ def _check_suffix(path: str | os.PathLike, suffix: str) -> Path:
     return p
 
 
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
-    """Run ``write`` on a temporary file next to ``path``, then rename it to ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def _metadata_json(bundle: FiberBundle) -> str:
-    def fallback(v: Any) -> Any:
-        if isinstance(v, np.ndarray):
-            return v.tolist()
-        if isinstance(v, np.generic):
-            return v.item()
-        if hasattr(v, "items"):
-            return dict(v)
-        return str(v)
-
-    return json.dumps(dict(bundle.metadata), default=fallback, sort_keys=True)
+    return dumps(dict(bundle.metadata), default=str, sort_keys=True)
 
 
 # --------------------------------------------------------------------------- VTP
@@ -117,7 +88,7 @@ def write_fibers_vtp(path: str | os.PathLike, bundle: FiberBundle) -> Path:
     """
     p = _check_suffix(path, ".vtp")
     b = _check_bundle(bundle)
-    pv = _pyvista()
+    pv = pyvista()
     n = b.n_nodes
     pts = np.concatenate([b.points[i, : n[i]] for i in range(b.count)])
     offsets = np.concatenate(([0], np.cumsum(n)))
@@ -135,11 +106,9 @@ def write_fibers_vtp(path: str | os.PathLike, bundle: FiberBundle) -> Path:
     mesh.cell_data["middle"] = b.middle
     mesh.field_data["cimodel_fibers"] = np.array([FORMAT_VERSION], dtype=np.int64)
     mesh.field_data["metadata"] = np.array([_metadata_json(b)])
-
-    def write(tmp: Path) -> None:
+    with atomic_file(p) as tmp:
         mesh.save(str(tmp), binary=True)
-
-    return _atomic_write(p, write)
+    return p
 
 
 def read_fibers_vtp(path: str | os.PathLike) -> FiberBundle:
@@ -162,7 +131,7 @@ def read_fibers_vtp(path: str | os.PathLike) -> FiberBundle:
     p = _check_suffix(path, ".vtp")
     if not p.is_file():
         raise ExportError(f"path: no file at {str(p)!r}")
-    pv = _pyvista()
+    pv = pyvista()
     try:
         mesh = pv.read(str(p))
     except Exception as exc:  # VTK raises several kinds
@@ -245,12 +214,9 @@ def write_fibers_csv(path: str | os.PathLike, bundle: FiberBundle) -> Path:
                str(int(b.n_nodes[i])), g(b.compartment_length_mm[i])]
         row += [g(v) for pt in (b.start[i], b.middle[i], b.end[i]) for v in pt]
         w.writerow(row)
-    text = buf.getvalue()
-
-    def write(tmp: Path) -> None:
-        tmp.write_text(text, encoding="utf-8")
-
-    return _atomic_write(p, write)
+    with atomic_file(p) as tmp:
+        tmp.write_text(buf.getvalue(), encoding="utf-8")
+    return p
 
 
 def read_fibers_csv(path: str | os.PathLike) -> FiberBundle:

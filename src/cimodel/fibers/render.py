@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .._files import atomic_file
 from ..anatomy.generator import Cochlea
 from ..errors import ConfigError
+from ..geometry.vtk_objects import polydata, pyvista
 from .fibers import FiberBundle
 
 __all__ = ["render_fibers"]
@@ -68,13 +69,8 @@ def render_fibers(
         raise ConfigError(f"out_png: expected a file name ending in .png, got {str(path)!r}")
     if not 0.0 < float(lumen_opacity) <= 1.0:
         raise ConfigError(f"lumen_opacity: expected a number in (0, 1], got {lumen_opacity!r}")
-    # The EGL window renders without a display; it must be chosen before VTK is imported.
-    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
-    import pyvista as pv
-
-    surf = cochlea.lumen
-    faces = np.hstack([np.full((len(surf.faces), 1), 3), surf.faces]).ravel()
-    lumen = pv.PolyData(np.asarray(surf.points), faces)
+    pv = pyvista()
+    lumen = polydata(cochlea.lumen)
 
     n = bundle.n_nodes
     pts = np.concatenate([bundle.points[i, : n[i]] for i in range(bundle.count)])
@@ -106,15 +102,9 @@ def render_fibers(
     pl.reset_camera()
     pl.camera.zoom(1.25)
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".png")
-    os.close(fd)
     try:
-        pl.screenshot(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with atomic_file(path) as tmp:
+            pl.screenshot(str(tmp))
     finally:
         pl.close()
     return path

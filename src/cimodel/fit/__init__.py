@@ -10,11 +10,14 @@ Section 2.1 of Mangado et al. 2018: the SSM as a shape prior registered to a cli
 - :func:`synthetic_ct` — a synthetic CT of a shape-model instance with its truth (tests).
 - :func:`read_step_surface` — a STEP (CAD) surface sampled face by face (the MHH mean
   scala tympani).
+- :func:`build_model_from_segmentations` — a shape model from uncorresponded segmentations
+  (the registration behind ``cimodel ssm build --segmentations``).
 - :func:`write_fit` / :func:`load_fit` — the fit folder (``cochlea.stl``, ``fit.json``,
   ``landmarks.json``, ``slices.png``, ``report.html``).
 """
 
 from ._result import FitResult, load_fit, surface_distances, write_fit
+from .correspondence import build_model_from_segmentations, correspond_surface, label_image_surface
 from .ct import check_image, find_cochlea, fit_ct, read_image
 from .step import read_step_surface
 from .surface import fit_surface
@@ -23,10 +26,13 @@ from .synthetic import SyntheticCT, random_pose, synthetic_ct
 __all__ = [
     "FitResult",
     "SyntheticCT",
+    "build_model_from_segmentations",
+    "correspond_surface",
     "check_image",
     "find_cochlea",
     "fit_ct",
     "fit_surface",
+    "label_image_surface",
     "load_fit",
     "random_pose",
     "read_image",

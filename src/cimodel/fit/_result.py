@@ -13,6 +13,7 @@ from typing import Any, Literal, Mapping
 
 import numpy as np
 
+from .._json import dumps, plain
 from .._version import __version__
 from ..anatomy.generator import Cochlea
 from ..errors import ConfigError
@@ -113,31 +114,16 @@ class FitResult:
 
 def surface_distances(a: TriSurface, b: TriSurface) -> tuple[np.ndarray, np.ndarray]:
     """Exact point-to-surface distances: from a's vertices to b, and from b's vertices to a."""
-    from ..render.scenes import _pv, to_pyvista
+    from ..geometry.vtk_objects import polydata, pyvista
 
-    pv = _pv()
+    pv = pyvista()
 
     def dist(points: np.ndarray, surf: TriSurface) -> np.ndarray:
         cloud = pv.PolyData(np.asarray(points, dtype=np.float64))
-        out = cloud.compute_implicit_distance(to_pyvista(surf))
+        out = cloud.compute_implicit_distance(polydata(surf))
         return np.abs(np.asarray(out.point_data["implicit_distance"]))
 
     return dist(a.points, b), dist(b.points, a)
-
-
-def _plain(value: Any) -> Any:
-    """Numpy arrays and scalars, paths and mappings as plain JSON values."""
-    if isinstance(value, Mapping) or hasattr(value, "items"):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    return value
 
 
 def load_fit(folder: str | os.PathLike) -> FitResult:
@@ -190,11 +176,11 @@ def write_fit(folder: str | os.PathLike, result: FitResult, *, image=None, data:
         write_surface(tmp / "scala_tympani.stl", cochlea.scala_tympani)
         (tmp / "landmarks.json").write_text(json.dumps({
             "units": "mm", "frame": "image/data physical coordinates",
-            "landmarks": _plain(dict(cochlea.landmarks)),
+            "landmarks": plain(dict(cochlea.landmarks)),
             "round_window_centre": cochlea.round_window_centre.tolist(),
             "round_window_normal": cochlea.round_window_normal.tolist(),
         }, indent=2) + "\n", encoding="utf-8")
-        (tmp / "fit.json").write_text(json.dumps(_plain(result.as_dict()), indent=2) + "\n", encoding="utf-8")
+        (tmp / "fit.json").write_text(dumps(result.as_dict(), indent=2) + "\n", encoding="utf-8")
         if pictures:
             from .report import plot_slices
 
@@ -206,7 +192,7 @@ def write_fit(folder: str | os.PathLike, result: FitResult, *, image=None, data:
 def _write_html(path: Path, result: FitResult) -> None:
     d = result.as_dict()
     rows = "".join(
-        f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(json.dumps(_plain(v)))}</td></tr>"
+        f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(dumps(v))}</td></tr>"
         for k, v in d.items() if k not in ("pose", "weights")
     )
     w = ", ".join(f"{x:+.2f}" for x in result.weights)

@@ -300,9 +300,9 @@ def _iso_surface(sub, near: np.ndarray, region: CochleaRegion) -> TriSurface:
     voxel), everything beyond ``near`` set to bone; physical coordinates."""
     import SimpleITK as sitk
 
-    from ..render.scenes import _pv
+    from ..geometry.vtk_objects import pyvista
 
-    pv = _pv()
+    pv = pyvista()
     sp = np.asarray(sub.GetSpacing())
     smooth = sitk.SmoothingRecursiveGaussian(sub, float(0.5 * sp.min()))
     a = sitk.GetArrayFromImage(smooth).astype(np.float64)
@@ -345,9 +345,9 @@ def render_lumen(lumen: TriSurface, grid, sigma_mm: float, *, fine_mm: float | N
     """
     from scipy import ndimage
 
-    from ..render.scenes import _pv, to_pyvista
+    from ..geometry.vtk_objects import polydata, pyvista
 
-    pv = _pv()
+    pv = pyvista()
     sp = np.asarray(grid.GetSpacing())
     size = np.asarray(grid.GetSize())
     origin = np.asarray(grid.GetOrigin())
@@ -359,7 +359,7 @@ def render_lumen(lumen: TriSurface, grid, sigma_mm: float, *, fine_mm: float | N
     lo, hi = q.points.min(axis=0) - pad, q.points.max(axis=0) + pad
     dims = np.ceil((hi - lo) / h).astype(int) + 1
     ref = pv.ImageData(dimensions=tuple(int(v) for v in dims), spacing=(h, h, h), origin=tuple(lo))
-    mask = to_pyvista(q).voxelize_binary_mask(reference_volume=ref, foreground_value=1, background_value=0)
+    mask = polydata(q).voxelize_binary_mask(reference_volume=ref, foreground_value=1, background_value=0)
     frac = np.asarray(mask.point_data["mask"], dtype=np.float32).reshape(dims[::-1])
     blurred = ndimage.gaussian_filter(frac, (sig[2] / h, sig[1] / h, sig[0] / h), mode="constant", truncate=4.0)
     axes = [(np.arange(size[a]) * sp[a] - lo[a]) / h for a in range(3)]

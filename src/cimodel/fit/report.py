@@ -17,13 +17,13 @@ _AXES = ("x", "y", "z")
 
 def _section(surface: TriSurface, axis: int, value: float) -> list[np.ndarray]:
     """Line segments ``(2, 3)`` where the plane ``coord[axis] = value`` cuts the surface."""
-    from ..render.scenes import to_pyvista
+    from ..geometry.vtk_objects import polydata
 
     normal = np.zeros(3)
     normal[axis] = 1.0
     origin = np.zeros(3)
     origin[axis] = value
-    cut = to_pyvista(surface).slice(normal=normal, origin=origin)
+    cut = polydata(surface).slice(normal=normal, origin=origin)
     if cut.n_points == 0:
         return []
     lines = np.asarray(cut.lines).reshape(-1, 3)[:, 1:]

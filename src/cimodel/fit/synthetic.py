@@ -147,7 +147,7 @@ def synthetic_ct(
     from scipy import ndimage
     from scipy.special import erf
 
-    from ..render.scenes import to_pyvista
+    from ..geometry.vtk_objects import polydata
     from ..ssm import default_model
 
     check_range(voxel_mm, "voxel_mm", 0.05, 1.0, unit="mm")
@@ -189,7 +189,7 @@ def synthetic_ct(
     h = min(_FINE_MM, voxel_mm / 2.0)
     pad = 4.0 * sigma + 2 * h
     flo, fhi = lo_l - pad, hi_l + pad
-    frac = _fine_lumen_fraction(to_pyvista(lumen), flo, fhi, h)
+    frac = _fine_lumen_fraction(polydata(lumen), flo, fhi, h)
     blurred = ndimage.gaussian_filter(frac, sigma / h, mode="constant", truncate=4.0)
     # sample: voxel centres in fine-grid index coordinates (z, y, x)
     inside = [(xs[a] >= flo[a]) & (xs[a] <= flo[a] + h * (frac.shape[2 - a] - 1)) for a in range(3)]

@@ -171,7 +171,7 @@ def resample_at(
     q, scalar = _as_arc_values(s, "s")
     if method not in _METHODS:
         raise ConfigError(f"method: expected one of {list(_METHODS)}, got {method!r}")
-    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))))
+    arc = arc_length(c)
     total = arc[-1]
     if not extrapolate:
         tol = 1e-9 * max(total, 1.0)
@@ -306,7 +306,7 @@ def tangents(curve: np.ndarray, *, closed: bool = False) -> np.ndarray:
         hn = np.linalg.norm(nxt - c, axis=1)[:, None]
         d = (hp**2 * nxt - hn**2 * prev + (hn**2 - hp**2) * c) / (hp * hn * (hp + hn))
     else:
-        arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))))
+        arc = arc_length(c)
         d = np.gradient(c, arc, axis=0, edge_order=2 if len(c) >= 3 else 1)
     norm = np.linalg.norm(d, axis=1)
     bad = np.flatnonzero(norm <= 1e-12)
@@ -407,7 +407,7 @@ def nearest_on_polyline(
     """
     c = as_curve(curve, "curve")
     qp = as_points(query, "query")
-    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))))
+    arc = arc_length(c)
     if s is not None:
         sv = np.asarray(s, dtype=np.float64)
         if sv.shape != (len(c),):

@@ -20,6 +20,7 @@ from scipy.interpolate import CubicSpline
 
 from .._validation import as_frames, as_points, check_positive
 from ..errors import ConfigError
+from ..geometry.curves import arc_length
 
 __all__ = ["SweptLumen"]
 
@@ -268,8 +269,7 @@ class SweptLumen:
         )
 
         centerline = org + cen[:, :1] * frm[:, 1] + cen[:, 1:] * frm[:, 2]
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centerline, axis=0),
-                                                                axis=1))])
+        arc = arc_length(centerline)
         idx = np.arange(n, dtype=np.float64)
         ot = np.concatenate([org, t], axis=1)
         rest = np.concatenate(
@@ -806,8 +806,7 @@ class SweptLumen:
 
         dense = np.linspace(0.0, th_max, 20001)
         p, dp = curve(dense)
-        seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-        arc = np.concatenate([[0.0], np.cumsum(seg)])
+        arc = arc_length(p)
         n = max(3, int(np.ceil(arc[-1] / spacing)) + 1)
         th = np.interp(np.linspace(0.0, arc[-1], n), arc, dense)
         origins_c, dp = curve(th)

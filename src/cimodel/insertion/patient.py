@@ -18,7 +18,7 @@ import numpy as np
 
 from .._validation import as_points
 from ..anatomy.generator import Cochlea
-from ..errors import ConfigError, InsertionError
+from ..errors import ConfigError, DuctTooNarrowError, InsertionError
 from .lumen import SweptLumen
 
 __all__ = ["scala_tympani_lumen", "SectionCoordinates", "to_section_coordinates",
@@ -139,7 +139,8 @@ def clear_of_wall(
     Nodes too close to the wall are moved along the gradient of the gap; a light Laplacian
     smoothing between passes keeps the curve fair. If the margin cannot be reached
     everywhere, an overlap of the rod with the wall up to ``tolerance_mm`` is accepted;
-    beyond that :class:`InsertionError` says the lumen is too narrow for the rod.
+    beyond that :class:`~cimodel.errors.DuctTooNarrowError` says the lumen is too narrow
+    for the rod.
     """
     x = as_points(points, "points").copy()
     r = np.asarray(radius_mm, dtype=np.float64)
@@ -165,7 +166,7 @@ def clear_of_wall(
                     margin_mm, float((gap + r).max()))
         return x
     excess = gap + r
-    raise InsertionError(
+    raise DuctTooNarrowError(
         f"the scala tympani is too narrow for the array: a node stays {float(excess.max()):.4f} mm "
         "closer to the wall than its radius after repositioning"
     )

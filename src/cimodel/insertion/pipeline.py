@@ -19,6 +19,7 @@ from .._version import __version__
 from ..anatomy.generator import Cochlea
 from ..electrode import ElectrodeDesign, ElectrodeMesh, load_design, mesh_electrode
 from ..errors import ConfigError, InsertionError
+from ..geometry.curves import arc_length
 from ..geometry.surface import TriSurface
 from .patient import clear_of_wall, from_section_coordinates, scala_tympani_lumen
 from .placement import (
@@ -176,7 +177,7 @@ def patient_trajectory(
     radius = np.asarray(reference.radius_mm, dtype=np.float64)
     pts = from_section_coordinates(lumen, coords)
     if inside_mm is not None:
-        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        s = arc_length(pts)
         missing = float(inside_mm) - _entry_arc(lumen, pts, s)
         if missing > 0:
             ext = _extension(lumen, u[0], local[0], radius[0], missing)
@@ -292,7 +293,7 @@ def insert_array(
 
     lumen = scala_tympani_lumen(cochlea)
     # recompute arc length along the (possibly repositioned) trajectory
-    traj_s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(traj, axis=0), axis=1))])
+    traj_s = arc_length(traj)
     entry_s = _entry_arc(lumen, traj, traj_s)
     depth = depth_mm
     if insertion == "simulate" and depth is not None:

@@ -39,9 +39,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import as_faces, as_points, check_positive
+from .._validation import as_axis, as_faces, as_points, check_positive, show_value
+from ..anatomy.measures import wrapped_cochlear_angles
 from ..errors import ConfigError, InsertionError
-from ..geometry.curves import MIN_SEGMENT_MM, as_curve, nearest_on_polyline, resample_at
+from ..geometry.curves import MIN_SEGMENT_MM, arc_length, as_curve, nearest_on_polyline, resample_at
 from ..geometry.frames import (
     interpolate_frames,
     parallel_transport_frames,
@@ -57,7 +58,6 @@ __all__ = [
     "ContactMeasures",
     "length_change_percent",
     "area_change",
-    "cochlear_angles",
     "angular_insertion_depth",
     "contact_measures",
     "signed_distance",
@@ -72,14 +72,6 @@ _DEPTH_TOL_MM = 1e-9
 #: duct limits a partial insertion: half a 0.4 mm contact and 0.1 mm. (Half-way between the
 #: two contacts of a FLEX28 pair, 0.65 mm apart, the default leaves 0.325 mm.)
 CONTACT_CLEARANCE_MM = 0.3
-
-
-def _show(value: object) -> str:
-    """A short text for a user value in an error message (arrays as lists)."""
-    try:
-        return repr(np.asarray(value, dtype=np.float64).tolist())
-    except (TypeError, ValueError):
-        return repr(value)
 
 
 def _freeze(obj: object, *names: str) -> None:
@@ -182,27 +174,6 @@ def _as_stations(value: object, name: str, *, n: int | None = None) -> np.ndarra
     if not np.all(np.isfinite(arr)):
         raise ConfigError(f"{name}: expected finite values, got NaN or infinity")
     return arr
-
-
-def _as_axis(value: object, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """A ``(point, unit direction)`` pair from ``(2, 3)`` array-like input."""
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(
-            f"{name}: expected (point, direction), two 3-vectors, got {_show(value)}"
-        ) from exc
-    if arr.shape != (2, 3):
-        raise ConfigError(
-            f"{name}: expected (point, direction), two 3-vectors (shape (2, 3)), "
-            f"got shape {arr.shape}"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(f"{name}: expected finite values, got {arr.tolist()}")
-    norm = float(np.linalg.norm(arr[1]))
-    if norm == 0.0:
-        raise ConfigError(f"{name}: expected a non-zero direction, got {arr[1].tolist()}")
-    return arr[0].copy(), arr[1] / norm
 
 
 def _drop_repeated(traj: np.ndarray) -> np.ndarray:
@@ -377,7 +348,7 @@ def place_array(
         )
     traj = _drop_repeated(as_points(trajectory, "trajectory"))
     traj = as_curve(traj, "trajectory")
-    traj_s = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(traj, axis=0), axis=1))))
+    traj_s = arc_length(traj)
     e_s = check_positive(entry_s, "entry_s", unit="mm")
     if e_s > traj_s[-1] + _DEPTH_TOL_MM:
         raise ConfigError(
@@ -397,7 +368,7 @@ def place_array(
         raise ConfigError(
             f"contact_s: required with contacts_out={contacts_out!r}, got no contacts"
         )
-    axis = None if modiolar_axis is None else _as_axis(modiolar_axis, "modiolar_axis")
+    axis = None if modiolar_axis is None else as_axis(modiolar_axis, "modiolar_axis")
     direction = None
     angle = 0.0
     if orientation is not None:
@@ -411,7 +382,7 @@ def place_array(
         else:
             raise ConfigError(
                 "orientation: expected a non-zero direction of shape (3,) or an angle (rad), "
-                f"got {_show(orientation)}"
+                f"got {show_value(orientation)}"
             )
 
     depth = _choose_depth(depth_mm, contacts_out, cts, e_s, float(cs[-1]))
@@ -633,71 +604,14 @@ def area_change(
     )
 
 
-def _raw_angles(points: np.ndarray, axis, round_window: np.ndarray) -> np.ndarray:
-    """Angle (rad) about the axis from the round-window direction, wrapped to (-π, π]."""
-    a0, ad = axis
-    rw = np.asarray(round_window, dtype=np.float64) - a0
-    u0 = rw - np.dot(rw, ad) * ad
-    if np.linalg.norm(u0) <= 1e-9:
-        raise ConfigError("round_window: expected a point off the modiolar axis, got one on it")
-    u0 /= np.linalg.norm(u0)
-    w0 = np.cross(ad, u0)
-    q = points - a0
-    return np.arctan2(q @ w0, q @ u0)
-
-
-def _check_rw(round_window: object) -> np.ndarray:
-    rw = np.asarray(round_window, dtype=np.float64)
-    if rw.shape != (3,) or not np.all(np.isfinite(rw)):
-        raise ConfigError(
-            f"round_window: expected a finite point of shape (3,), got {_show(round_window)}"
-        )
-    return rw
-
-
-def cochlear_angles(
-    path: np.ndarray,
-    *,
-    modiolar_axis: tuple[np.ndarray, np.ndarray] | np.ndarray,
-    round_window: np.ndarray,
-) -> np.ndarray:
-    """Angular position (degrees) along a path running from the round window to the apex.
-
-    Cochlear coordinates: ``z`` along the modiolar axis, 0° in the direction of the round
-    window seen from the axis, angles unwrapped along the path and signed so that they
-    grow from its first to its last point (which fixes left and right ears alike).
-
-    Parameters
-    ----------
-    path : (n, 3) float, mm
-        Ordered points, densely enough that consecutive points are less than 180° apart.
-    modiolar_axis : ((3,), (3,)) float, mm
-        A point on the modiolar axis and its direction.
-    round_window : (3,) float, mm
-        The round window (its centre).
-
-    Returns
-    -------
-    (n,) float, degrees
-        The first value is in ``(-180, 180]``.
-    """
-    pts = as_points(path, "path")
-    axis = _as_axis(modiolar_axis, "modiolar_axis")
-    theta = np.unwrap(_raw_angles(pts, axis, _check_rw(round_window)))
-    sense = 1.0 if theta[-1] >= theta[0] else -1.0
-    return np.degrees(sense * theta)
-
-
 def _placement_angles(placement: Placement, modiolar_axis, round_window) -> np.ndarray:
     """Cochlear angle (degrees) of every placed centreline point; 0° at the round window."""
     if not isinstance(placement, Placement):
         raise ConfigError(f"placement: expected a Placement, got {type(placement).__name__}")
-    axis = _as_axis(modiolar_axis, "modiolar_axis")
-    rw = _check_rw(round_window)
-    theta = np.unwrap(_raw_angles(placement.centreline, axis, rw))
+    theta = np.unwrap(wrapped_cochlear_angles(placement.centreline, modiolar_axis, round_window))
     # Unwrapped angles are defined up to a multiple of 2π: fix it so that the round-window
     # crossing has its own wrapped angle, then orient them to grow toward the tip.
-    entry_raw = _raw_angles(placement.entry_point[None], axis, rw)[0]
+    entry_raw = wrapped_cochlear_angles(placement.entry_point[None], modiolar_axis, round_window)[0]
     entry_unwrapped = np.interp(placement.depth_mm, placement.centreline_s, theta)
     theta += 2 * np.pi * np.round((entry_raw - entry_unwrapped) / (2 * np.pi))
     sense = 1.0 if theta[0] >= entry_raw else -1.0
@@ -753,7 +667,7 @@ def contact_measures(
         near or below 0°) and distances (mm), one per contact.
     """
     angles = _placement_angles(placement, modiolar_axis, round_window)
-    a0, ad = _as_axis(modiolar_axis, "modiolar_axis")
+    a0, ad = as_axis(modiolar_axis, "modiolar_axis")
     if placement.contact_s.size == 0:
         return ContactMeasures(angle_deg=np.zeros(0), distance_to_axis_mm=np.zeros(0))
     contact_angle = np.interp(placement.contact_s, placement.centreline_s, angles)

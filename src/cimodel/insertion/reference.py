@@ -13,7 +13,6 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -21,6 +20,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .._files import atomic_file
 from .._version import __version__
 from ..electrode import ElectrodeDesign, load_design
 from ..errors import InsertionError
@@ -117,22 +117,15 @@ class ReferenceInsertion:
 
     def save(self, path: str | os.PathLike) -> Path:
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         header = {"format": "cimodel-reference-insertion", "format_version": FORMAT_VERSION,
                   "design": self.design, "metadata": dict(self.metadata)}
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
-        os.close(fd)
-        try:
+        with atomic_file(path, suffix=".npz") as tmp:
             np.savez_compressed(
                 tmp, header=np.array(json.dumps(header)), trajectory=self.trajectory,
                 trajectory_s=self.trajectory_s, radius_mm=self.radius_mm, u=self.coords.u,
                 local=self.coords.local, axial_mm=self.coords.axial_mm, depth_mm=self.depth_mm,
                 force_N=self.force_N, tip_path=self.tip_path,
             )
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
         return path
 
     @classmethod

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import os
 import struct
-import tempfile
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from .._files import atomic_file
 from .._version import __version__
 from ..errors import ExportError
 from ..geometry.surface import TriSurface
@@ -120,15 +120,8 @@ def write_surface(path: str | os.PathLike, surface: TriSurface) -> Path:
     """
     path = Path(path)
     writer, _ = _format_of(path, writing=True)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=path.suffix)
-    os.close(fd)
-    try:
-        writer(Path(tmp), surface)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_file(path) as tmp:
+        writer(tmp, surface)
     return path
 
 

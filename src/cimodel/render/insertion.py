@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .scenes import BLUE, _check_png, _pv, to_pyvista
+from ..geometry.vtk_objects import polydata, pyvista
+from .scenes import BLUE, _check_png
 
 __all__ = ["render_insertion", "plot_area_change", "plot_insertion_force"]
 
@@ -16,13 +17,13 @@ __all__ = ["render_insertion", "plot_area_change", "plot_insertion_force"]
 def render_insertion(cochlea, implanted, out: str | os.PathLike, *, frame_every_mm: float = 1.5,
                      window_size: tuple[int, int] = (1200, 900)) -> Path:
     """The scala tympani (translucent), the placed array (contacts gold) and its frames."""
-    pv = _pv()
+    pv = pyvista()
     path = _check_png(out)
     pl = pv.Plotter(off_screen=True, window_size=list(window_size))
     pl.set_background("white")
-    pl.add_mesh(to_pyvista(cochlea.scala_tympani), color=BLUE, opacity=0.18, smooth_shading=True)
+    pl.add_mesh(polydata(cochlea.scala_tympani), color=BLUE, opacity=0.18, smooth_shading=True)
     surf = implanted.surface()
-    mesh = to_pyvista(surf)
+    mesh = polydata(surf)
     body = np.zeros(len(surf.faces))
     for name, idx in surf.regions.items():
         if name.startswith("contact"):

@@ -4,29 +4,18 @@ mesh (Fig. 8 of Mangado et al.), the quality histogram, and ``report.html``."""
 from __future__ import annotations
 
 import html
-import json
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
-from .scenes import BEIGE, BLUE, _pv, to_pyvista
+from .._json import dumps
+from ..geometry.vtk_objects import polydata, pyvista, tet_grid
+from .scenes import BEIGE, BLUE
 
-__all__ = ["write_report", "write_report_html", "tet_grid"]
+__all__ = ["write_report", "write_report_html"]
 
 _LABEL_COLOURS = {"bone": "#e8dcc0", "cochlea": "#6fa8dc", "silicone": "#b7b7b7"}
-
-
-def tet_grid(mesh):
-    """A ``pyvista.UnstructuredGrid`` of a :class:`~cimodel.volume.TetMesh` with cell data ``label``."""
-    pv = _pv()
-    import vtk
-
-    cells = np.hstack([np.full((len(mesh.tets), 1), 4), mesh.tets]).ravel()
-    types = np.full(len(mesh.tets), vtk.VTK_TETRA, dtype=np.uint8)
-    grid = pv.UnstructuredGrid(cells, types, np.asarray(mesh.points))
-    grid.cell_data["label"] = np.asarray(mesh.labels)
-    return grid
 
 
 def _label_colour(name: str) -> str:
@@ -35,13 +24,13 @@ def _label_colour(name: str) -> str:
 
 def write_report(folder: Path, res, summary: Mapping[str, Any]) -> None:
     """Write ``model.png``, ``cut.png`` and ``quality.png`` into ``folder``."""
-    pv = _pv()
+    pv = pyvista()
     folder = Path(folder)
     # the model: cochlea, array, fibres
     pl = pv.Plotter(off_screen=True, window_size=[1100, 850])
     pl.set_background("white")
-    pl.add_mesh(to_pyvista(res.cochlea.lumen), color=BEIGE, opacity=0.3, smooth_shading=True)
-    pl.add_mesh(to_pyvista(res.implanted.surface()), color="#9e9e9e", smooth_shading=True)
+    pl.add_mesh(polydata(res.cochlea.lumen), color=BEIGE, opacity=0.3, smooth_shading=True)
+    pl.add_mesh(polydata(res.implanted.surface()), color="#9e9e9e", smooth_shading=True)
     if res.fibers is not None:
         lines = [pv.lines_from_points(f) for f in res.fibers.points[::2]]
         pl.add_mesh(pv.merge(lines), color=BLUE, line_width=1.5)
@@ -130,7 +119,7 @@ Q_tet mean {m['quality']['mean']:.3f} ± {m['quality']['std']:.3f}, min {m['qual
 <table><tr><th>label</th><th>id</th><th>tetrahedra</th><th>volume (mm³)</th><th>vs. surface (%)</th></tr>{rows}</table>
 <img src="cut.png" alt="cut through the mesh"><img src="quality.png" alt="quality histogram">
 <h2>Time</h2><p>{', '.join(f'{k} {v:.1f} s' for k, v in t.items())}</p>
-<h2>Summary</h2><pre>{html.escape(json.dumps(summary, indent=1, default=float)[:20000])}</pre>
+<h2>Summary</h2><pre>{html.escape(dumps(summary, indent=1)[:20000])}</pre>
 </body></html>
 """
     (folder / "report.html").write_text(page)

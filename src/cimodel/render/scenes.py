@@ -10,28 +10,13 @@ import numpy as np
 
 from ..anatomy.generator import Cochlea
 from ..errors import ConfigError
-from ..geometry.surface import TriSurface
+from ..geometry.vtk_objects import polydata, pyvista
 
-__all__ = ["render_cochlea", "render_modes", "plot_st_profile", "to_pyvista"]
+__all__ = ["render_cochlea", "render_modes", "plot_st_profile"]
 
 BEIGE = (0.93, 0.85, 0.70)
 BLUE = (0.35, 0.55, 0.85)
 GREY = (0.62, 0.62, 0.66)
-
-
-def _pv():
-    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
-    import pyvista as pv
-
-    pv.OFF_SCREEN = True
-    return pv
-
-
-def to_pyvista(surface: TriSurface):
-    """A ``pyvista.PolyData`` of a surface."""
-    pv = _pv()
-    faces = np.hstack([np.full((len(surface.faces), 1), 3), surface.faces]).ravel()
-    return pv.PolyData(np.asarray(surface.points), faces)
 
 
 def _check_png(path: str | os.PathLike) -> Path:
@@ -57,12 +42,12 @@ def render_cochlea(
     title: str | None = None,
 ) -> Path:
     """Render the lumen (translucent), the scala tympani and the landmark curves to a PNG."""
-    pv = _pv()
+    pv = pyvista()
     path = _check_png(out)
     pl = pv.Plotter(off_screen=True, window_size=list(window_size))
     pl.set_background("white")
-    pl.add_mesh(to_pyvista(cochlea.lumen), color=BEIGE, opacity=0.35, smooth_shading=True)
-    pl.add_mesh(to_pyvista(cochlea.scala_tympani), color=BLUE, opacity=0.8, smooth_shading=True)
+    pl.add_mesh(polydata(cochlea.lumen), color=BEIGE, opacity=0.35, smooth_shading=True)
+    pl.add_mesh(polydata(cochlea.scala_tympani), color=BLUE, opacity=0.8, smooth_shading=True)
     if landmarks:
         colours = {"lateral_wall": "darkred", "organ_of_corti": "red", "st_centreline": "navy",
                    "modiolar_axis": "black"}
@@ -93,19 +78,19 @@ def render_modes(
 
     Columns: −sd (blue), the mean (beige), +sd (grey); the right column overlays the three.
     """
-    pv = _pv()
+    pv = pyvista()
     path = _check_png(out)
     k = min(int(modes), model.n_modes)
     if k < 1:
         raise ConfigError(f"modes: expected at least 1 mode, got {modes}")
-    mean = to_pyvista(model.instance_surface())
+    mean = polydata(model.instance_surface())
     pl = pv.Plotter(off_screen=True, shape=(k, 4), window_size=list(window_size), border=False)
     for i in range(k):
         w = np.zeros(model.n_modes)
         w[i] = -sd
-        minus = to_pyvista(model.instance_surface(w))
+        minus = polydata(model.instance_surface(w))
         w[i] = sd
-        plus = to_pyvista(model.instance_surface(w))
+        plus = polydata(model.instance_surface(w))
         share = 100 * model.explained_variance_ratio[i]
         for j, (mesh, col, label) in enumerate([(minus, BLUE, f"-{sd:g} SD"), (mean, BEIGE, "mean"),
                                                (plus, GREY, f"+{sd:g} SD")]):

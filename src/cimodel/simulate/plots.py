@@ -148,11 +148,8 @@ def plot_potential_slice(
     fibers : FiberBundle, optional
         Fibre nodes within 0.3 mm of the plane are drawn as dots.
     """
-    import pyvista as pv
+    from ..geometry.vtk_objects import tet_grid
 
-    from ..render.report import tet_grid
-
-    pv.OFF_SCREEN = True
     plt = _plt()
     from matplotlib.collections import PolyCollection
     from matplotlib.colors import ListedColormap

@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import tempfile
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -23,6 +22,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .._files import atomic_file
 from .._version import __version__
 from ..anatomy.generator import LANDMARK_NAMES, Cochlea
 from ..errors import ShapeModelError
@@ -424,15 +424,8 @@ class ShapeModel:
             "training_residual_rms_mm": self.training_residual_rms(),
         }
         arrays["header"] = np.array(json.dumps(header))
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
-        os.close(fd)
-        try:
+        with atomic_file(path, suffix=".npz") as tmp:
             np.savez_compressed(tmp, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
         return path
 
 

@@ -41,7 +41,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 from .._validation import check_positive, check_range
-from ..errors import ConfigError, MeshingError
+from ..errors import ConfigError, MeshingError, QualityError
 from .mesh import LABEL_NAMES, TetMesh, tet_volumes
 from .surfaces import (
     OUTSIDE,
@@ -671,7 +671,7 @@ def mesh_soup(soup: SurfaceSoup, options: MeshingOptions | None = None) -> MeshR
         )
     if not report.quality.meets(opt.thresholds):
         t = opt.thresholds
-        raise MeshingError(
+        raise QualityError(
             f"tetrahedron quality ({opt.quality_name}) {report.quality} misses the thresholds "
             f"mean >= {t.mean}, min >= {t.min}, p01 >= {t.p01} after the optimisers "
             f"{list(passes)}; refine or remesh the input surfaces (the surface triangles are "

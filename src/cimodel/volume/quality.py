@@ -26,7 +26,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .._validation import as_faces, as_points, check_range
-from ..errors import ConfigError, MeshingError
+from ..errors import ConfigError, QualityError
 from .mesh import TetMesh
 
 __all__ = [
@@ -341,7 +341,7 @@ def check_quality(report: QualityReport, thresholds: QualityThresholds | None = 
 
     Raises
     ------
-    MeshingError
+    QualityError
         Naming every missed criterion with the measured value and its limit, and the worst
         label.
     """
@@ -362,7 +362,7 @@ def check_quality(report: QualityReport, thresholds: QualityThresholds | None = 
     if failed:
         worst = min(report.per_label.values(), key=lambda lq: lq.min, default=None)
         where = f" (worst label '{worst.name}': min {worst.min:.4g})" if worst else ""
-        raise MeshingError(
+        raise QualityError(
             f"mesh quality Q_tet (eq. 6) over {report.n_tets} tetrahedra misses its thresholds: "
             + "; ".join(failed)
             + where

@@ -48,7 +48,7 @@ from typing import Iterator, Mapping
 import numpy as np
 
 from .._validation import as_faces, as_points, check_positive, check_range
-from ..errors import ConfigError, MeshingError
+from ..errors import ConfigError, IntersectionError, MeshingError, RoundWindowPlaneError
 from ..geometry.intersections import IntersectionReport, find_intersections
 from ..geometry.surface import TriSurface
 from .mesh import LABEL_NAMES
@@ -647,7 +647,7 @@ def _cut_electrode(
     has_in = (st == -1).any(axis=1)
     on_plane = (st == 0).all(axis=1)
     if np.any(on_plane & near[faces].all(axis=1)):
-        raise MeshingError(
+        raise RoundWindowPlaneError(
             "electrode: a carrier triangle lies in the round-window plane after snapping; "
             "lower snap_fraction"
         )
@@ -1013,11 +1013,12 @@ def build_surface_soup(model: ModelSurfaces, options: SoupOptions | None = None)
             ranked = sorted(kinds.items(), key=lambda kv: (-kv[1], kv[0]))
             text = ", ".join(f"{k}: {v}" for k, v in ranked[:6])
             where = points[faces[report.pairs[0, 0]]].mean(axis=0)
-            raise MeshingError(
+            raise IntersectionError(
                 f"soup: {len(report.pairs)} pairs of triangles intersect ({text}"
                 f"{', ...' if len(ranked) > 6 else ''}), the first near "
                 f"({where[0]:.3f}, {where[1]:.3f}, {where[2]:.3f}) mm; the input surfaces must "
-                "neither cross each other nor themselves"
+                "neither cross each other nor themselves",
+                kinds=kinds,
             )
     # the array must lie inside the cochlea (checked after the intersections, which give
     # the more specific diagnosis): test the deepest vertex of every component

@@ -30,8 +30,14 @@ from scipy.spatial import cKDTree
 
 from ..errors import ShapeModelError
 from ..geometry.surface import TriSurface
-from .model import ShapeLayout, ShapeModel, pca_model
-from .procrustes import Alignment, generalised_procrustes
+from ..geometry.vtk_objects import pyvista
+from ..io import read_surface
+from ..ssm import default_model
+from ..ssm.model import ShapeLayout, ShapeModel, pca_model
+from ..ssm.procrustes import Alignment, apply_transform, generalised_procrustes
+from . import _core
+from .ct import read_image
+from .surface import fit_surface
 
 __all__ = [
     "correspond_surface",
@@ -88,13 +94,7 @@ def correspond_surface(
     (n, 3) float, mm
         Vertex ``i`` is the template's vertex ``i`` on the data.
     """
-    from ..fit import _core
-    from ..fit.surface import fit_surface
-    from .procrustes import apply_transform
-
     if model is None:
-        from . import default_model
-
         model = default_model()
     if rounds < 0 or smoothing < 0:
         raise ShapeModelError(f"rounds / smoothing: expected >= 0, got {rounds} / {smoothing}")
@@ -132,10 +132,7 @@ def label_image_surface(path: str | os.PathLike, *, label: int | None = None) ->
     0.5 level of the lightly smoothed mask). ``label``: only that value (default: all > 0)."""
     import SimpleITK as sitk
 
-    from ..fit.ct import read_image
-    from ..render.scenes import _pv
-
-    pv = _pv()
+    pv = pyvista()
     img = read_image(path, name="segmentations")
     if img.GetDimension() != 3:
         raise ShapeModelError(f"segmentations: {str(path)!r} is not a 3D label image")
@@ -161,7 +158,6 @@ def label_image_surface(path: str | os.PathLike, *, label: int | None = None) ->
 
 
 def _read_segmentation(path: Path) -> TriSurface:
-    from ..io import read_surface
 
     name = path.name.lower()
     if any(name.endswith(s) for s in _IMAGE_SUFFIXES):
@@ -194,8 +190,6 @@ def build_model_from_segmentations(
         :func:`cimodel.ssm.build_model_from_surfaces`: its instances are surfaces.
     """
     if model is None:
-        from . import default_model
-
         model = default_model()
     folder = Path(folder)
     if not folder.is_dir():

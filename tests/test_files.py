@@ -1,0 +1,45 @@
+"""The one atomic writer (``cimodel._files``): a file is replaced completely or not at all."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cimodel._files import atomic_file, staged_dir
+from cimodel.errors import ConfigError, ExportError
+
+
+def test_atomic_file_replaces_on_success_and_leaves_nothing_behind(tmp_path):
+    target = tmp_path / "sub" / "a.npz"  # the missing folder is created
+    with atomic_file(target) as tmp:
+        assert tmp.parent == target.parent and tmp.name.startswith(".a.npz.") and tmp.suffix == ".npz"
+        assert not tmp.exists()  # the body writes it
+        np.savez(tmp, x=np.arange(3))  # a writer that picks the format by the extension
+    assert np.array_equal(np.load(target)["x"], np.arange(3))
+    assert [p.name for p in target.parent.iterdir()] == ["a.npz"]
+
+
+def test_atomic_file_keeps_the_old_file_when_the_writer_fails(tmp_path):
+    target = tmp_path / "m.json"
+    target.write_text("old")
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        with atomic_file(target, fsync=True) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("disk on fire")
+    assert target.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["m.json"]
+    with pytest.raises(ExportError, match="the writer produced no file"):
+        with atomic_file(target):
+            pass
+    assert target.read_text() == "old"
+
+
+def test_staged_dir_refuses_a_file_and_moves_entries_on_success(tmp_path):
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(ConfigError, match="out: expected a folder, got the file"):
+        with staged_dir(tmp_path / "f"):
+            pass
+    with staged_dir(tmp_path / "d") as tmp:
+        (tmp / "a.txt").write_text("a")
+    assert (tmp_path / "d" / "a.txt").read_text() == "a"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d", "f"]
