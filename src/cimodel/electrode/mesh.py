@@ -33,11 +33,10 @@ import math
 import os
 import re
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Iterator, Literal, Mapping
+from typing import Any, Literal, Mapping
 
 import numpy as np
 
@@ -45,6 +44,7 @@ from .._files import atomic_file
 from .._validation import as_faces, as_points
 from .._version import __version__
 from ..errors import ConfigError, MeshingError
+from ..geometry.gmsh_session import gmsh_session
 from ..geometry.surface import TriSurface, signed_volume, triangle_areas
 from .centreline import design_centreline, heat_centreline, project_onto_centreline
 from .designs import DEFAULT_DESIGN, ElectrodeDesign, load_design
@@ -342,54 +342,6 @@ def _load_cache(path: Path, key: str) -> dict[str, Any] | None:
 
 
 # ====================================================================== gmsh
-@contextmanager
-def _gmsh_session(model: str) -> Iterator[tuple[Any, Any]]:
-    """A gmsh model of its own; yields ``(gmsh, set_option)``.
-
-    gmsh keeps one state per process. If gmsh is not running it is initialised here
-    (``interruptible=False``, safe outside the main thread) and finalised on exit. If a
-    caller already runs gmsh, its current model is kept and re-selected afterwards, and every
-    option changed through ``set_option`` is restored.
-    """
-    import gmsh
-
-    owner = not gmsh.isInitialized()
-    if owner:
-        gmsh.initialize(interruptible=False)
-    saved: dict[str, float] = {}
-    previous = None if owner else gmsh.model.getCurrent()
-
-    def set_option(name: str, value: float) -> None:
-        if not owner and name not in saved:
-            saved[name] = gmsh.option.getNumber(name)
-        gmsh.option.setNumber(name, value)
-
-    try:
-        set_option("General.Terminal", 0)
-        set_option("General.NumThreads", 1)
-        gmsh.logger.start()
-        gmsh.model.add(model)
-        try:
-            yield gmsh, set_option
-        finally:
-            try:
-                for msg in gmsh.logger.get():
-                    if msg.startswith(("Warning", "Error")):
-                        logger.debug("gmsh: %s", msg)
-                gmsh.logger.stop()
-                if not owner:
-                    gmsh.model.remove()
-                    if previous:
-                        gmsh.model.setCurrent(previous)
-                    for name, value in saved.items():
-                        gmsh.option.setNumber(name, value)
-            except Exception:  # noqa: BLE001 - never mask the original error
-                pass
-    finally:
-        if owner:
-            gmsh.finalize()
-
-
 def _frame(a_ge_b: bool) -> list[float]:
     """xAxis of the closed sections: the seam (parameter 0) on the -major axis, off the contacts."""
     return [-1.0, 0.0, 0.0] if a_ge_b else [0.0, -1.0, 0.0]
@@ -643,7 +595,7 @@ def _extract(gmsh: Any, d: ElectrodeDesign,
 
 def _mesh_with_gmsh(d: ElectrodeDesign, target: int) -> dict[str, Any]:
     t_start = time.perf_counter()
-    with _gmsh_session(f"electrode-{d.name}") as (gmsh, opt):
+    with gmsh_session(f"electrode-{d.name}") as (gmsh, opt):
         model = gmsh.model
         try:
             sil, contacts = _build_geometry(gmsh, d)

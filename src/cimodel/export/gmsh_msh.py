@@ -26,8 +26,6 @@ import logging
 import os
 import shutil
 import tempfile
-import threading
-import uuid
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
@@ -36,6 +34,7 @@ import numpy as np
 
 from .._files import atomic_file
 from ..errors import ExportError
+from ..geometry.gmsh_session import gmsh_session
 from ..materials.tables import MaterialTable, Stimulation
 from ..volume.mesh import LABEL_NAMES, TetMesh
 from ._registry import (
@@ -67,39 +66,6 @@ _HIGH_ORDER_TETS = {11, 29, 30, 31}
 #: Outward faces of a positively oriented tetrahedron (a, b, c, d).
 _TET_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
 
-_lock = threading.RLock()
-_OPTIONS = ("General.Terminal", "Mesh.MshFileVersion", "Mesh.Binary", "Mesh.SaveAll")
-
-
-@contextmanager
-def _gmsh_session() -> Iterator[Any]:
-    """A private gmsh model; gmsh is initialised (and finalised) here unless already running.
-
-    gmsh holds one global state per process, so calls are serialised with a lock. If the
-    caller already initialised gmsh, its session is kept: the options changed here are
-    restored and only the model added here is removed.
-    """
-    import gmsh
-
-    with _lock:
-        own = not gmsh.isInitialized()
-        if own:
-            gmsh.initialize(argv=[], readConfigFiles=False, run=False, interruptible=False)
-        saved = {} if own else {k: gmsh.option.getNumber(k) for k in _OPTIONS}
-        previous = "" if own else gmsh.model.getCurrent()
-        try:
-            gmsh.option.setNumber("General.Terminal", 0)
-            gmsh.model.add(f"cimodel-{uuid.uuid4().hex[:8]}")
-            yield gmsh
-        finally:
-            if own:
-                gmsh.finalize()
-            else:
-                gmsh.model.remove()
-                if previous and previous in gmsh.model.list():
-                    gmsh.model.setCurrent(previous)
-                for k, v in saved.items():
-                    gmsh.option.setNumber(k, v)
 
 
 def label_boundaries(mesh: TetMesh) -> list[tuple[int, int, np.ndarray]]:
@@ -229,7 +195,7 @@ def write_msh(
     pieces = label_boundaries(mesh) if boundaries else []
     outer_tag = max(OUTER_BOUNDARY_TAG, max(ids, default=0) + 1)
 
-    with atomic_file(path, suffix=".msh") as tmp, _gmsh_session() as gmsh:
+    with atomic_file(path, suffix=".msh") as tmp, gmsh_session("cimodel-msh-writer") as (gmsh, set_option):
         model = gmsh.model
         for s, (_a, _b, _faces) in enumerate(pieces, start=1):
             model.addDiscreteEntity(2, s)
@@ -259,9 +225,9 @@ def write_msh(
             if outer:
                 model.addPhysicalGroup(2, outer, outer_tag, name="outer_boundary")
         model.setAttribute(_ATTRIBUTE, [text[i : i + _CHUNK] for i in range(0, len(text), _CHUNK)])
-        gmsh.option.setNumber("Mesh.MshFileVersion", version)
-        gmsh.option.setNumber("Mesh.Binary", int(binary))
-        gmsh.option.setNumber("Mesh.SaveAll", 0)
+        set_option("Mesh.MshFileVersion", version)
+        set_option("Mesh.Binary", int(binary))
+        set_option("Mesh.SaveAll", 0)
         gmsh.write(str(tmp))
     logger.debug("msh %s: %d volumes, %d boundary surfaces", version, len(ids), len(pieces))
 
@@ -301,7 +267,7 @@ def read_msh(path: Path) -> TetMesh:
     ExportError
         If the file holds no tetrahedra, or higher-order tetrahedra.
     """
-    with _msh_named(Path(path)) as src, _gmsh_session() as gmsh:
+    with _msh_named(Path(path)) as src, gmsh_session("cimodel-msh-reader") as (gmsh, _):
         model = gmsh.model
         gmsh.merge(str(src))
         meta = None

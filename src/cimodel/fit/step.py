@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, GeometryError
-from ..geometry.surface import TriSurface
+from ..geometry.gmsh_session import gmsh_session
+from ..geometry.surface import TriSurface, triangle_areas
 
 __all__ = ["read_step_surface"]
 
@@ -40,8 +41,6 @@ def read_step_surface(path: str | os.PathLike, *, n: int = 120, name: str = "ste
     GeometryError
         No faces could be sampled.
     """
-    import gmsh
-
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{name}: no file at {str(path)!r}")
@@ -51,10 +50,8 @@ def read_step_surface(path: str | os.PathLike, *, n: int = 120, name: str = "ste
         raise ConfigError(f"n: expected at least 8 grid points per direction, got {n}")
     n = int(n)
     pts_all, faces_all, offset = [], [], 0
-    gmsh.initialize(interruptible=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.option.setString("Geometry.OCCTargetUnit", "MM")
+    with gmsh_session("cimodel-step") as (gmsh, set_option):
+        set_option("Geometry.OCCTargetUnit", "MM")
         try:
             gmsh.model.occ.importShapes(str(path))
         except Exception as exc:  # gmsh raises a bare Exception
@@ -81,15 +78,11 @@ def read_step_surface(path: str | os.PathLike, *, n: int = 120, name: str = "ste
             pts_all.append(xyz)
             faces_all.append(tri + offset)
             offset += len(xyz)
-    finally:
-        gmsh.finalize()
     if not faces_all:
         raise GeometryError(f"{name}: no face of {str(path)!r} could be sampled")
     pts = np.concatenate(pts_all)
     faces = np.concatenate(faces_all)
     # drop degenerate triangles (poles of the parametrisation) and unused points
-    p = pts[faces]
-    area = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-    faces = faces[area > 1e-12]
+    faces = faces[2.0 * triangle_areas(pts, faces) > 1e-12]
     used, inv = np.unique(faces, return_inverse=True)
     return TriSurface(pts[used], inv.reshape(-1, 3))

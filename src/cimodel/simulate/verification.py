@@ -22,6 +22,7 @@ import numpy as np
 
 from .._validation import check_positive
 from ..errors import ConfigError, MeshingError
+from ..geometry.gmsh_session import gmsh_session
 from ..volume.mesh import TetMesh, tet_volumes
 
 __all__ = ["sphere_mesh", "ball_with_electrodes", "sphere_potential", "l2_error"]
@@ -91,8 +92,6 @@ def sphere_mesh(
     TetMesh
         Labels 4 (``contact_1``), 2 (``cochlea``, with a shell) and 1 (``bone``).
     """
-    from ..export.gmsh_msh import _gmsh_session
-
     R = check_positive(outer_mm, "outer_mm", unit="mm")
     a = check_positive(electrode_mm, "electrode_mm", unit="mm")
     f = check_positive(h_factor, "h_factor")
@@ -102,7 +101,7 @@ def sphere_mesh(
         raise ConfigError(f"shell_mm: expected a radius in ({a}, {R}), got {shell_mm!r}")
     radii = [a] + ([float(shell_mm)] if shell_mm is not None else []) + [R]
     names = {4: "contact_1", 2: "cochlea", 1: "bone"}
-    with _gmsh_session() as gmsh:
+    with gmsh_session("cimodel-verification") as (gmsh, set_option):
         occ = gmsh.model.occ
         balls = [occ.addSphere(0, 0, 0, r) for r in radii]
         out, _ = occ.fragment([(3, balls[-1])], [(3, b) for b in balls[:-1]])
@@ -115,11 +114,10 @@ def sphere_mesh(
             xmin, _, _, xmax, _, _ = gmsh.model.getBoundingBox(3, tag)
             ext = 0.5 * (xmax - xmin)
             lab_of[tag] = shell_labels[int(np.argmin([abs(ext - r) for r in radii]))]
-        gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
-        gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-        gmsh.option.setNumber("Mesh.Algorithm3D", 1)
-        gmsh.option.setNumber("General.NumThreads", 1)
+        set_option("Mesh.MeshSizeExtendFromBoundary", 0)
+        set_option("Mesh.MeshSizeFromPoints", 0)
+        set_option("Mesh.MeshSizeFromCurvature", 0)
+        set_option("Mesh.Algorithm3D", 1)
         fld = gmsh.model.mesh.field.add("MathEval")
         gmsh.model.mesh.field.setString(fld, "F", f"{f}*({0.25 * a}+0.1*Sqrt(x*x+y*y+z*z))")
         gmsh.model.mesh.field.setAsBackgroundMesh(fld)
@@ -185,15 +183,13 @@ def ball_with_electrodes(
     TetMesh
     """
     from .._validation import as_points
-    from ..export.gmsh_msh import _gmsh_session
-
     R = check_positive(outer_mm, "outer_mm", unit="mm")
     a = check_positive(radius_mm, "radius_mm", unit="mm")
     c = as_points(centres_mm, "centres_mm")
     if np.any(np.linalg.norm(c, axis=1) + a >= R):
         raise ConfigError(f"centres_mm: expected electrodes inside the ball of radius {R}, got {c.tolist()}")
     h = R / 6 if h_mm is None else check_positive(h_mm, "h_mm", unit="mm")
-    with _gmsh_session() as gmsh:
+    with gmsh_session("cimodel-verification") as (gmsh, set_option):
         occ = gmsh.model.occ
         ball = occ.addSphere(0, 0, 0, R)
         elec = [occ.addSphere(*map(float, x), a) for x in c]
@@ -209,10 +205,9 @@ def ball_with_electrodes(
                 lab_of[tag] = 1
             else:
                 lab_of[tag] = 4 + int(np.argmin(np.linalg.norm(c - mid, axis=1)))
-        gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
-        gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-        gmsh.option.setNumber("General.NumThreads", 1)
+        set_option("Mesh.MeshSizeExtendFromBoundary", 0)
+        set_option("Mesh.MeshSizeFromPoints", 0)
+        set_option("Mesh.MeshSizeFromCurvature", 0)
         surfs = [t for _, t in gmsh.model.getBoundary([(3, e) for e in lab_of if lab_of[e] > 1],
                                                       oriented=False)]
         dist = gmsh.model.mesh.field.add("Distance")

@@ -42,6 +42,7 @@ import numpy as np
 
 from .._validation import check_positive, check_range
 from ..errors import ConfigError, MeshingError, QualityError
+from ..geometry.gmsh_session import gmsh_session
 from .mesh import LABEL_NAMES, TetMesh, tet_volumes
 from .surfaces import (
     OUTSIDE,
@@ -49,7 +50,6 @@ from .surfaces import (
     ModelSurfaces,
     SoupOptions,
     SurfaceSoup,
-    _gmsh_session,
     build_surface_soup,
 )
 
@@ -412,60 +412,56 @@ def fill_volumes(task: Mapping) -> dict:
     qfun = opt.quality_function
     passes: list[str] = []
     timings: dict[str, float] = {}
-    with _gmsh_session() as gmsh:
-        gmsh.model.add("cimodel_volume")
-        try:
-            t0 = time.perf_counter()
-            owned = np.zeros(len(points_in), dtype=bool)
-            for tag, (_key, f) in patches.items():
-                gmsh.model.addDiscreteEntity(2, tag)
-                nodes = np.unique(f)
-                new = nodes[~owned[nodes]]
-                owned[new] = True
-                if len(new):
-                    gmsh.model.mesh.addNodes(
-                        2, tag, (new + 1).tolist(), points_in[new].ravel().tolist()
-                    )
-                gmsh.model.mesh.addElementsByType(tag, 2, [], (f + 1).ravel().tolist())
-            geo = gmsh.model.geo
-            for inst in instances:
-                loops = [geo.addSurfaceLoop(tags) for tags in shells[inst]]
-                geo.addVolume(loops, inst)
-            geo.synchronize()
-            gmsh.option.setNumber("Mesh.Algorithm3D", 10)
-            gmsh.option.setNumber("Mesh.Optimize", 1)
-            gmsh.option.setNumber("Mesh.MeshSizeMax", opt.soup.bone_size)
-            gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-            gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-            gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 1)
-            inner = [t for t, (key, _) in patches.items() if OUTSIDE not in key]
-            contacts = [t for t, (key, _) in patches.items() if key[0] >= 100]
-            _set_size_fields(gmsh, opt, inner, contacts)
-            timings["gmsh_build"] = time.perf_counter() - t0
+    with gmsh_session("cimodel_volume", foreign=False) as (gmsh, set_option):
+        t0 = time.perf_counter()
+        owned = np.zeros(len(points_in), dtype=bool)
+        for tag, (_key, f) in patches.items():
+            gmsh.model.addDiscreteEntity(2, tag)
+            nodes = np.unique(f)
+            new = nodes[~owned[nodes]]
+            owned[new] = True
+            if len(new):
+                gmsh.model.mesh.addNodes(
+                    2, tag, (new + 1).tolist(), points_in[new].ravel().tolist()
+                )
+            gmsh.model.mesh.addElementsByType(tag, 2, [], (f + 1).ravel().tolist())
+        geo = gmsh.model.geo
+        for inst in instances:
+            loops = [geo.addSurfaceLoop(tags) for tags in shells[inst]]
+            geo.addVolume(loops, inst)
+        geo.synchronize()
+        set_option("Mesh.Algorithm3D", 10)
+        set_option("Mesh.Optimize", 1)
+        set_option("Mesh.MeshSizeMax", opt.soup.bone_size)
+        set_option("Mesh.MeshSizeFromPoints", 0)
+        set_option("Mesh.MeshSizeFromCurvature", 0)
+        set_option("Mesh.MeshSizeExtendFromBoundary", 1)
+        inner = [t for t, (key, _) in patches.items() if OUTSIDE not in key]
+        contacts = [t for t, (key, _) in patches.items() if key[0] >= 100]
+        _set_size_fields(gmsh, opt, inner, contacts)
+        timings["gmsh_build"] = time.perf_counter() - t0
 
+        t0 = time.perf_counter()
+        try:
+            gmsh.model.mesh.generate(3)
+        except Exception as exc:  # gmsh raises a bare Exception with its log line
+            raise MeshingError(f"gmsh volume meshing failed: {exc}") from exc
+        timings["generate"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        points, tets, owner = _read_tets(gmsh, instances)
+        stats = _stats(points, tets, qfun)
+        timings["read_check"] = time.perf_counter() - t0
+        logger.info("HXT mesh: %d tets, quality %s", len(tets), stats)
+        for method in opt.optimizers:
+            if stats.meets(opt.thresholds):
+                break
             t0 = time.perf_counter()
-            try:
-                gmsh.model.mesh.generate(3)
-            except Exception as exc:  # gmsh raises a bare Exception with its log line
-                raise MeshingError(f"gmsh volume meshing failed: {exc}") from exc
-            timings["generate"] = time.perf_counter() - t0
-            t0 = time.perf_counter()
+            gmsh.model.mesh.optimize(method)
+            passes.append(method or "default")
             points, tets, owner = _read_tets(gmsh, instances)
             stats = _stats(points, tets, qfun)
-            timings["read_check"] = time.perf_counter() - t0
-            logger.info("HXT mesh: %d tets, quality %s", len(tets), stats)
-            for method in opt.optimizers:
-                if stats.meets(opt.thresholds):
-                    break
-                t0 = time.perf_counter()
-                gmsh.model.mesh.optimize(method)
-                passes.append(method or "default")
-                points, tets, owner = _read_tets(gmsh, instances)
-                stats = _stats(points, tets, qfun)
-                timings[f"optimize_{method or 'default'}"] = time.perf_counter() - t0
-                logger.info("after optimize(%r): quality %s", method, stats)
-        finally:
-            gmsh.model.remove()
+            timings[f"optimize_{method or 'default'}"] = time.perf_counter() - t0
+            logger.info("after optimize(%r): quality %s", method, stats)
     return {"points": points, "tets": tets, "owner": owner, "passes": passes, "timings": timings,
             "gmsh_version": getattr(_gmsh_module, "__version__", "?")}
 

@@ -38,17 +38,16 @@ References
 from __future__ import annotations
 
 import logging
-import threading
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
-from typing import Iterator, Mapping
+from typing import Mapping
 
 import numpy as np
 
 from .._validation import as_faces, as_points, check_positive, check_range
 from ..errors import ConfigError, IntersectionError, MeshingError, RoundWindowPlaneError
+from ..geometry.gmsh_session import gmsh_session
 from ..geometry.intersections import IntersectionReport, find_intersections
 from ..geometry.surface import TriSurface
 from .mesh import LABEL_NAMES
@@ -94,9 +93,6 @@ _CONTACT_BASE = 100
 OUTSIDE = 0
 #: Body id of the silicone carrier in :class:`ElectrodeSurface`.
 SILICONE_BODY = 1
-
-_GMSH_LOCK = threading.RLock()
-_gmsh_depth = 0
 
 
 # --------------------------------------------------------------------------------------
@@ -377,38 +373,6 @@ class SurfaceSoup:
             (int(u // 100_000), int(u % 100_000)): np.flatnonzero(inv == i)
             for i, u in enumerate(uniq)
         }
-
-
-# --------------------------------------------------------------------------------------
-# gmsh session
-# --------------------------------------------------------------------------------------
-@contextmanager
-def _gmsh_session() -> Iterator[object]:
-    """Initialise gmsh once for this process (re-entrant for nested use) and finalise it.
-
-    gmsh keeps one global state per process, so concurrent calls from threads are
-    serialised, and a gmsh state opened by someone else is refused rather than destroyed.
-    """
-    global _gmsh_depth
-    import gmsh
-
-    with _GMSH_LOCK:
-        if _gmsh_depth == 0:
-            if gmsh.isInitialized():
-                raise MeshingError(
-                    "gmsh is already initialised in this process by another caller; run the "
-                    "meshing in its own process (gmsh has one global state per process)"
-                )
-            gmsh.initialize(interruptible=False)
-            gmsh.option.setNumber("General.Terminal", 0)
-            gmsh.option.setNumber("General.NumThreads", 1)
-        _gmsh_depth += 1
-        try:
-            yield gmsh
-        finally:
-            _gmsh_depth -= 1
-            if _gmsh_depth == 0:
-                gmsh.finalize()
 
 
 # --------------------------------------------------------------------------------------
@@ -746,45 +710,41 @@ def _triangulate_cap(
     index = {tuple(x): i for i, x in enumerate(boundary.tolist())}
     if len(index) != len(boundary):
         raise MeshingError("cap: the ring and the cut loops share or repeat nodes")
-    with _gmsh_session() as gmsh:
-        gmsh.model.add("cimodel_cap")
-        try:
-            geo = gmsh.model.geo
-            curve_loops = []
-            for xyz in loops_all:
-                seg = np.linalg.norm(xyz - np.roll(xyz, -1, axis=0), axis=1)
-                size = 0.5 * (seg + np.roll(seg, 1))
-                tags = [
-                    geo.addPoint(*x, float(hx)) for x, hx in zip(xyz.tolist(), size, strict=True)
-                ]
-                lines = [geo.addLine(tags[i], tags[(i + 1) % len(tags)]) for i in range(len(tags))]
-                for ln in lines:
-                    geo.mesh.setTransfiniteCurve(ln, 2)
-                curve_loops.append(geo.addCurveLoop(lines))
-            surfaces = [geo.addPlaneSurface(curve_loops)]
-            surfaces += [geo.addPlaneSurface([cl]) for cl in curve_loops[1:]]
-            geo.synchronize()
-            gmsh.option.setNumber("Mesh.Algorithm", 6)
-            gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-            gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 1)
-            gmsh.model.mesh.generate(2)
-            new_pts: list[list[float]] = []
-            tri_out = []
-            for s in surfaces:
-                tags, coord, _ = gmsh.model.mesh.getNodes(2, s, includeBoundary=True)
-                coord = np.asarray(coord).reshape(-1, 3)
-                local = {}
-                for t, x in zip(np.asarray(tags).tolist(), coord.tolist(), strict=True):
-                    key = tuple(x)
-                    if key not in index:
-                        index[key] = len(boundary) + len(new_pts)
-                        new_pts.append(x)
-                    local[t] = index[key]
-                _, node_tags = gmsh.model.mesh.getElementsByType(2, s)
-                tri = np.asarray(node_tags, dtype=np.int64).reshape(-1, 3)
-                tri_out.append(np.vectorize(local.__getitem__, otypes=[np.int64])(tri))
-        finally:
-            gmsh.model.remove()
+    with gmsh_session("cimodel_cap", foreign=False) as (gmsh, set_option):
+        geo = gmsh.model.geo
+        curve_loops = []
+        for xyz in loops_all:
+            seg = np.linalg.norm(xyz - np.roll(xyz, -1, axis=0), axis=1)
+            size = 0.5 * (seg + np.roll(seg, 1))
+            tags = [
+                geo.addPoint(*x, float(hx)) for x, hx in zip(xyz.tolist(), size, strict=True)
+            ]
+            lines = [geo.addLine(tags[i], tags[(i + 1) % len(tags)]) for i in range(len(tags))]
+            for ln in lines:
+                geo.mesh.setTransfiniteCurve(ln, 2)
+            curve_loops.append(geo.addCurveLoop(lines))
+        surfaces = [geo.addPlaneSurface(curve_loops)]
+        surfaces += [geo.addPlaneSurface([cl]) for cl in curve_loops[1:]]
+        geo.synchronize()
+        set_option("Mesh.Algorithm", 6)
+        set_option("Mesh.MeshSizeFromCurvature", 0)
+        set_option("Mesh.MeshSizeExtendFromBoundary", 1)
+        gmsh.model.mesh.generate(2)
+        new_pts: list[list[float]] = []
+        tri_out = []
+        for s in surfaces:
+            tags, coord, _ = gmsh.model.mesh.getNodes(2, s, includeBoundary=True)
+            coord = np.asarray(coord).reshape(-1, 3)
+            local = {}
+            for t, x in zip(np.asarray(tags).tolist(), coord.tolist(), strict=True):
+                key = tuple(x)
+                if key not in index:
+                    index[key] = len(boundary) + len(new_pts)
+                    new_pts.append(x)
+                local[t] = index[key]
+            _, node_tags = gmsh.model.mesh.getElementsByType(2, s)
+            tri = np.asarray(node_tags, dtype=np.int64).reshape(-1, 3)
+            tri_out.append(np.vectorize(local.__getitem__, otypes=[np.int64])(tri))
     pts = np.concatenate([boundary, np.asarray(new_pts).reshape(-1, 3)])
     for tri in tri_out:
         if tri.size == 0:
@@ -1141,43 +1101,39 @@ def remesh_surface(
     np.maximum.at(hi, e_idx, code[e_face])
     border = edges[(lo != hi) & (counts >= 2)]
     used = np.unique(fcs)
-    with _gmsh_session() as gmsh:
-        gmsh.model.add("cimodel_remesh")
+    with gmsh_session("cimodel_remesh", foreign=False) as (gmsh, set_option):
+        gmsh.model.addDiscreteEntity(2, 1)
+        gmsh.model.mesh.addNodes(2, 1, (used + 1).tolist(), pts[used].ravel().tolist())
+        gmsh.model.mesh.addElementsByType(1, 2, [], (fcs + 1).ravel().tolist())
+        if len(border):
+            gmsh.model.addDiscreteEntity(1, 1)
+            gmsh.model.mesh.addElementsByType(1, 1, [], (border + 1).ravel().tolist())
         try:
-            gmsh.model.addDiscreteEntity(2, 1)
-            gmsh.model.mesh.addNodes(2, 1, (used + 1).tolist(), pts[used].ravel().tolist())
-            gmsh.model.mesh.addElementsByType(1, 2, [], (fcs + 1).ravel().tolist())
-            if len(border):
-                gmsh.model.addDiscreteEntity(1, 1)
-                gmsh.model.mesh.addElementsByType(1, 1, [], (border + 1).ravel().tolist())
-            try:
-                gmsh.model.mesh.classifySurfaces(np.radians(angle), True, True, np.pi)
-                gmsh.model.mesh.createGeometry()
-            except Exception as exc:
-                raise MeshingError(f"remesh_surface: gmsh could not re-parametrise: {exc}") from exc
-            gmsh.option.setNumber("Mesh.MeshSizeMin", h)
-            gmsh.option.setNumber("Mesh.MeshSizeMax", h)
-            gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-            gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-            gmsh.option.setNumber("Mesh.Algorithm", 6)
-            try:
-                gmsh.model.mesh.generate(2)
-                gmsh.model.mesh.optimize("Relocate2D")
-            except Exception as exc:
-                raise MeshingError(f"remesh_surface: gmsh surface meshing failed: {exc}") from exc
-            tags, coord, _ = gmsh.model.mesh.getNodes()
-            tags = np.asarray(tags, dtype=np.int64)
-            coord = np.asarray(coord, dtype=np.float64).reshape(-1, 3)
-            order = np.argsort(tags)
-            tags, coord = tags[order], coord[order]
-            lookup = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
-            lookup[tags] = np.arange(len(tags))
-            patches = []
-            for _, s in gmsh.model.getEntities(2):
-                _, nt = gmsh.model.mesh.getElementsByType(2, s)
-                patches.append(lookup[np.asarray(nt, dtype=np.int64).reshape(-1, 3)])
-        finally:
-            gmsh.model.remove()
+            gmsh.model.mesh.classifySurfaces(np.radians(angle), True, True, np.pi)
+            gmsh.model.mesh.createGeometry()
+        except Exception as exc:
+            raise MeshingError(f"remesh_surface: gmsh could not re-parametrise: {exc}") from exc
+        set_option("Mesh.MeshSizeMin", h)
+        set_option("Mesh.MeshSizeMax", h)
+        set_option("Mesh.MeshSizeFromCurvature", 0)
+        set_option("Mesh.MeshSizeFromPoints", 0)
+        set_option("Mesh.Algorithm", 6)
+        try:
+            gmsh.model.mesh.generate(2)
+            gmsh.model.mesh.optimize("Relocate2D")
+        except Exception as exc:
+            raise MeshingError(f"remesh_surface: gmsh surface meshing failed: {exc}") from exc
+        tags, coord, _ = gmsh.model.mesh.getNodes()
+        tags = np.asarray(tags, dtype=np.int64)
+        coord = np.asarray(coord, dtype=np.float64).reshape(-1, 3)
+        order = np.argsort(tags)
+        tags, coord = tags[order], coord[order]
+        lookup = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
+        lookup[tags] = np.arange(len(tags))
+        patches = []
+        for _, s in gmsh.model.getEntities(2):
+            _, nt = gmsh.model.mesh.getElementsByType(2, s)
+            patches.append(lookup[np.asarray(nt, dtype=np.int64).reshape(-1, 3)])
     # region and orientation of every new patch from the nearest old faces
     from scipy.spatial import cKDTree
 
