@@ -219,7 +219,7 @@ def _insert_with_margin(insert_array, cochlea, config: GenerateConfig, model, mo
 
 
 #: The libraries whose versions decide the numbers of a model (recorded in summary.json).
-_SOFTWARE = ("numpy", "scipy", "gmsh", "manifold3d", "meshio")
+_SOFTWARE = ("numpy", "scipy", "gmsh", "meshio")
 
 
 def _software() -> dict[str, str]:
