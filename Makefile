@@ -10,8 +10,11 @@ DEMO := build/demo
 # Three tiers of tests (markers in pyproject.toml): the default suite (`make test`, under
 # 5 minutes on 2 cores), the slow acceptance tests CI also runs (`make test-slow`, under
 # 20 minutes), and the population-scale studies run by hand (`make acceptance`). Each prints
-# its slowest tests.
+# its slowest tests. The default suite runs in one process per core (pytest-xdist, a test
+# file per process: 2.0 min instead of 3.8 min on 2 cores); the slow tiers run in one,
+# since several of their tests start two worker processes of their own.
 DURATIONS := --durations=15 --durations-min=1.0
+TEST_WORKERS ?= auto
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -28,7 +31,7 @@ demo: $(STAMP)
 	@echo "demo written to $(DEMO)/ (open $(DEMO)/report.html)"
 
 test: $(STAMP)
-	$(BIN)/pytest -m "not slow and not acceptance" $(DURATIONS)
+	$(BIN)/pytest -m "not slow and not acceptance" -n $(TEST_WORKERS) --dist loadfile $(DURATIONS)
 
 test-slow: $(STAMP)
 	$(BIN)/pytest -m "slow and not acceptance" $(DURATIONS) || [ $$? -eq 5 ]
