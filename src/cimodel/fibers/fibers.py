@@ -74,7 +74,7 @@ from typing import Any, Literal, Mapping
 import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 
-from .._validation import as_points
+from .._validation import as_point, as_points
 from .._version import __version__
 from ..anatomy.generator import Cochlea
 from ..anatomy.measures import cochlear_angles
@@ -388,7 +388,7 @@ def fiber_spline(
         raise ConfigError(
             f"parametrization: expected one of {list(_PARAMETRIZATIONS)}, got {parametrization!r}"
         )
-    q = np.stack([_as_point(start, "start"), _as_point(middle, "middle"), _as_point(end, "end")])
+    q = np.stack([as_point(start, "start"), as_point(middle, "middle"), as_point(end, "end")])
     chord = np.linalg.norm(np.diff(q, axis=0), axis=1)
     if chord.min() <= 1e-12:
         raise GeometryError(
@@ -397,16 +397,6 @@ def fiber_spline(
     step = chord if parametrization == "chord_length" else np.sqrt(chord)
     t = np.array([0.0, step[0], step.sum()]) / step.sum()
     return make_interp_spline(t, q, k=2), float(t[1])
-
-
-def _as_point(value: object, name: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        arr = np.full(0, np.nan)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ConfigError(f"{name}: expected three finite coordinates (mm), got {value!r}")
-    return arr
 
 
 def sample_fiber(
@@ -463,7 +453,7 @@ def sample_fiber(
     else:
         n = int(n_nodes)
     nodes = spline(np.interp(np.linspace(0.0, length, n), arc, tt))
-    nodes[0], nodes[-1] = _as_point(start, "start"), _as_point(end, "end")
+    nodes[0], nodes[-1] = as_point(start, "start"), as_point(end, "end")
     return nodes, length
 
 

@@ -42,7 +42,15 @@ import numpy as np
 from .._validation import as_axis, as_faces, as_points, check_positive, show_value
 from ..anatomy.measures import wrapped_cochlear_angles
 from ..errors import ConfigError, InsertionError
-from ..geometry.curves import MIN_SEGMENT_MM, arc_length, as_curve, nearest_on_polyline, resample_at
+from ..geometry.curves import (
+    MIN_SEGMENT_MM,
+    arc_length,
+    as_curve,
+    curve_length,
+    nearest_on_polyline,
+    resample_at,
+    segment_lengths,
+)
 from ..geometry.frames import (
     interpolate_frames,
     parallel_transport_frames,
@@ -177,7 +185,7 @@ def _as_stations(value: object, name: str, *, n: int | None = None) -> np.ndarra
 
 
 def _drop_repeated(traj: np.ndarray) -> np.ndarray:
-    seg = np.linalg.norm(np.diff(traj, axis=0), axis=1)
+    seg = segment_lengths(traj)
     keep = np.concatenate(([True], seg > MIN_SEGMENT_MM))
     if not keep.all():
         logger.warning("trajectory: dropped %d repeated consecutive point(s)", int((~keep).sum()))
@@ -562,8 +570,8 @@ def length_change_percent(reference_centreline: np.ndarray, placed_centreline: n
     """
     ref = as_curve(reference_centreline, "reference_centreline")
     new = as_points(placed_centreline, "placed_centreline", n=len(ref))
-    length0 = float(np.linalg.norm(np.diff(ref, axis=0), axis=1).sum())
-    length1 = float(np.linalg.norm(np.diff(new, axis=0), axis=1).sum())
+    length0 = curve_length(ref)
+    length1 = curve_length(new)
     return 100.0 * (length1 - length0) / length0
 
 
