@@ -21,8 +21,8 @@ _depth = 0
 
 
 @contextmanager
-def gmsh_session(model: str, *, threads: int = 1, foreign: bool = True,
-                 log: bool = True) -> Iterator[tuple[Any, Callable[[str, float | str], None]]]:
+def gmsh_session(model: str, *, threads: int = 1,
+                 foreign: bool = True) -> Iterator[tuple[Any, Callable[[str, float | str], None]]]:
     """A gmsh model of its own; yields ``(gmsh, set_option)``.
 
     If gmsh is not running, it is initialised here (no configuration files, no command-line
@@ -30,8 +30,8 @@ def gmsh_session(model: str, *, threads: int = 1, foreign: bool = True,
     finalised on exit, which resets every option. If a caller runs gmsh already (a session
     around this one, or a user's own), its state is kept: the model added here is removed
     and the caller's current model re-selected on exit, and every option set through
-    ``set_option`` gets its old value back. gmsh prints nothing; with ``log`` its warnings
-    and errors go to this module's logger (debug level).
+    ``set_option`` gets its old value back. gmsh's warnings and errors go to this module's
+    logger (debug level); gmsh itself prints nothing.
 
     Parameters
     ----------
@@ -44,10 +44,6 @@ def gmsh_session(model: str, *, threads: int = 1, foreign: bool = True,
         volume model's meshing says no: options it does not set itself would change its
         meshes, so it raises :class:`~cimodel.errors.MeshingError` instead (and leaves that
         state alone). Sessions nested in one of this module's are not foreign.
-    log : bool
-        Collect gmsh's messages. The volume model's meshing says no: the message buffer moves
-        gmsh's heap, and HXT's choices depend on where its objects lie (with it, seed 11's
-        mesh had 298,276 tetrahedra instead of 298,602).
     """
     global _depth
     import gmsh
@@ -80,17 +76,15 @@ def gmsh_session(model: str, *, threads: int = 1, foreign: bool = True,
         try:
             set_option("General.Terminal", 0)
             set_option("General.NumThreads", int(threads))
-            if log:
-                gmsh.logger.start()
+            gmsh.logger.start()
             gmsh.model.add(model)
             yield gmsh, set_option
         finally:
             try:
-                if log:
-                    for msg in gmsh.logger.get():
-                        if msg.startswith(("Warning", "Error")):
-                            logger.debug("gmsh: %s", msg)
-                    gmsh.logger.stop()
+                for msg in gmsh.logger.get():
+                    if msg.startswith(("Warning", "Error")):
+                        logger.debug("gmsh: %s", msg)
+                gmsh.logger.stop()
                 if not own:
                     gmsh.model.remove()
                     if previous and previous in gmsh.model.list():

@@ -412,7 +412,7 @@ def fill_volumes(task: Mapping) -> dict:
     qfun = opt.quality_function
     passes: list[str] = []
     timings: dict[str, float] = {}
-    with gmsh_session("cimodel_volume", foreign=False, log=False) as (gmsh, set_option):
+    with gmsh_session("cimodel_volume", foreign=False) as (gmsh, set_option):
         t0 = time.perf_counter()
         owned = np.zeros(len(points_in), dtype=bool)
         for tag, (_key, f) in patches.items():

@@ -710,7 +710,7 @@ def _triangulate_cap(
     index = {tuple(x): i for i, x in enumerate(boundary.tolist())}
     if len(index) != len(boundary):
         raise MeshingError("cap: the ring and the cut loops share or repeat nodes")
-    with gmsh_session("cimodel_cap", foreign=False, log=False) as (gmsh, set_option):
+    with gmsh_session("cimodel_cap", foreign=False) as (gmsh, set_option):
         geo = gmsh.model.geo
         curve_loops = []
         for xyz in loops_all:
@@ -1101,7 +1101,7 @@ def remesh_surface(
     np.maximum.at(hi, e_idx, code[e_face])
     border = edges[(lo != hi) & (counts >= 2)]
     used = np.unique(fcs)
-    with gmsh_session("cimodel_remesh", foreign=False, log=False) as (gmsh, set_option):
+    with gmsh_session("cimodel_remesh", foreign=False) as (gmsh, set_option):
         gmsh.model.addDiscreteEntity(2, 1)
         gmsh.model.mesh.addNodes(2, 1, (used + 1).tolist(), pts[used].ravel().tolist())
         gmsh.model.mesh.addElementsByType(1, 2, [], (fcs + 1).ravel().tolist())
