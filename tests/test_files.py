@@ -1,11 +1,14 @@
-"""The one atomic writer (``cimodel._files``): a file is replaced completely or not at all."""
+"""The one atomic writer (``cimodel._files``): a file is replaced completely or not at all;
+and the one cache-folder lookup."""
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 import pytest
 
-from cimodel._files import atomic_file, staged_dir
+from cimodel._files import atomic_file, cache_dir, staged_dir
 from cimodel.errors import ConfigError, ExportError
 
 
@@ -43,3 +46,25 @@ def test_staged_dir_refuses_a_file_and_moves_entries_on_success(tmp_path):
         (tmp / "a.txt").write_text("a")
     assert (tmp_path / "d" / "a.txt").read_text() == "a"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d", "f"]
+
+
+def test_cache_dir_follows_the_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv("CIMODEL_CACHE_DIR", str(tmp_path / "c"))
+    assert cache_dir("insertions") == tmp_path / "c" / "insertions"
+    assert cache_dir("electrodes") == tmp_path / "c" / "electrodes"
+    assert not (tmp_path / "c").exists()  # looked up, not created
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.setenv("CIMODEL_CACHE_DIR", "~/elsewhere")  # a leading ~ is the home folder
+    assert cache_dir("insertions") == tmp_path / "home" / "elsewhere" / "insertions"
+    for unset in ("", None):  # empty is the same as not set
+        if unset is None:
+            monkeypatch.delenv("CIMODEL_CACHE_DIR")
+        else:
+            monkeypatch.setenv("CIMODEL_CACHE_DIR", unset)
+        assert cache_dir("insertions") == tmp_path / "home" / ".cache" / "cimodel" / "insertions"
+
+
+@pytest.mark.parametrize("sub", ["", ".", "..", "a/b", 3])
+def test_cache_dir_wants_one_folder_name(sub):
+    with pytest.raises(ConfigError, match=re.escape(f"sub: expected a single folder name, got {sub!r}")):
+        cache_dir(sub)

@@ -1,4 +1,5 @@
-"""Writing outputs atomically: everything goes to a temporary sibling, then is moved into place."""
+"""Files and folders: writing outputs atomically (everything goes to a temporary sibling,
+then is moved into place), and the disk cache folder."""
 
 from __future__ import annotations
 
@@ -12,7 +13,39 @@ from typing import Iterator
 
 from .errors import ConfigError, ExportError
 
-__all__ = ["atomic_file", "staged_files", "staged_dir"]
+__all__ = ["atomic_file", "staged_files", "staged_dir", "cache_dir", "CACHE_ENV"]
+
+#: The environment variable naming the root folder of cimodel's disk cache.
+CACHE_ENV = "CIMODEL_CACHE_DIR"
+
+
+def cache_dir(sub: str) -> Path:
+    """The folder of one of cimodel's disk caches (it is not created here).
+
+    ``$CIMODEL_CACHE_DIR/<sub>`` if the variable is set and not empty (a leading ``~`` is
+    the home folder), else ``~/.cache/cimodel/<sub>``. The caches hold results that are
+    slow to compute and keyed by their inputs (electrode meshes in ``electrodes``,
+    reference insertions in ``insertions``): the folder may be deleted at any time.
+
+    Parameters
+    ----------
+    sub : str
+        The cache's subfolder, a single non-empty folder name.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ConfigError
+        If ``sub`` is not a single folder name.
+    """
+    if not isinstance(sub, str) or not sub or sub in (".", "..") or "/" in sub or os.sep in sub:
+        raise ConfigError(f"sub: expected a single folder name, got {sub!r}")
+    root = os.environ.get(CACHE_ENV)
+    base = Path(root).expanduser() if root else Path.home() / ".cache" / "cimodel"
+    return base / sub
 
 
 @contextmanager

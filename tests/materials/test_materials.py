@@ -188,7 +188,7 @@ def test_load_rejects_unknown_top_level_key(tmp_path):
     with pytest.raises(
         ConfigError,
         match=re.escape(
-            "user.toml: unknown key(s) ['foo']; "
+            "user.toml: unknown keys ['foo']; "
             "valid keys are ['name', 'description', 'base', 'materials']"
         ),
     ):
@@ -201,7 +201,7 @@ def test_load_rejects_unknown_label_with_the_valid_list(tmp_path):
         load_material_table(p)
     msg = str(info.value)
     assert (
-        "user.toml: materials: unknown key(s) ['perilymph']; valid keys are ['bone', 'cochlea'"
+        "user.toml: materials: unknown keys ['perilymph']; valid keys are ['bone', 'cochlea'"
         in msg
     )
     assert "'contact_12', 'contacts']" in msg
@@ -212,7 +212,7 @@ def test_load_rejects_unknown_entry_key(tmp_path):
     with pytest.raises(
         ConfigError,
         match=re.escape(
-            "user.toml: materials.bone: unknown key(s) ['unit']; "
+            "user.toml: materials.bone: unknown keys ['unit']; "
             "valid keys are ['resistivity', 'conductivity', 'source']"
         ),
     ):

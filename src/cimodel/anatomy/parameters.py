@@ -13,6 +13,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .._toml import check_keys
 from ..errors import ConfigError
 
 __all__ = [
@@ -205,11 +206,24 @@ class CochleaParameters:
 
 
 def parameters_from_mapping(values: Mapping[str, Any]) -> CochleaParameters:
-    """Build :class:`CochleaParameters` from a mapping (e.g. a TOML table), rejecting unknown keys."""
-    valid = {f.name for f in fields(CochleaParameters)}
-    unknown = sorted(set(values) - valid)
-    if unknown:
-        raise ConfigError(f"anatomy parameters: unknown keys {unknown}; valid keys are {sorted(valid)}")
+    """Build :class:`CochleaParameters` from a mapping (e.g. a TOML table), rejecting unknown keys.
+
+    Parameters
+    ----------
+    values : Mapping[str, Any]
+        Parameter name -> value (units as in :class:`CochleaParameters`).
+
+    Returns
+    -------
+    CochleaParameters
+
+    Raises
+    ------
+    ConfigError
+        If a key is not a parameter name (the message lists the valid ones) or a value is
+        out of its range.
+    """
+    check_keys(values, sorted(f.name for f in fields(CochleaParameters)), where="anatomy parameters")
     return CochleaParameters(**dict(values))
 
 

@@ -47,13 +47,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .._toml import check_keys, read_toml
 from .._validation import check_positive, check_range
 from ..errors import ConfigError
-
-try:  # Python >= 3.11
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as tomllib  # type: ignore[no-redef]
 
 __all__ = [
     "ElectrodeDesign",
@@ -75,8 +71,8 @@ MIN_CONTACT_GAP_MM = 0.05
 
 
 def _read_table() -> dict[str, Any]:
-    text = resources.files(__package__).joinpath("designs.toml").read_text(encoding="utf-8")
-    return tomllib.loads(text)
+    with resources.as_file(resources.files(__package__).joinpath("designs.toml")) as path:
+        return read_toml(path, name="designs.toml", what="built-in design table")
 
 
 _TABLE = _read_table()
@@ -556,12 +552,7 @@ def design_from_mapping(data: Mapping[str, Any], *, name: str | None = None,
     """
     data = dict(data)
     extends = data.pop("extends", None)
-    unknown = sorted(set(data) - set(_ALLOWED_KEYS))
-    if unknown:
-        raise ConfigError(
-            f"electrode design: unknown key(s) {unknown}; valid keys are "
-            f"{sorted(_ALLOWED_KEYS) + ['extends']}"
-        )
+    check_keys(data, sorted(_ALLOWED_KEYS) + ["extends"], where="electrode design")
     given_sources = dict(data.pop("sources", {}) or {})
     if extends is not None:
         base = _builtin(str(extends)).to_dict()
@@ -588,12 +579,7 @@ def design_from_mapping(data: Mapping[str, Any], *, name: str | None = None,
             f"electrode design {merged.get('name', '?')!r}: missing required field(s) {missing} "
             f"(or give extends = one of {list(list_designs())})"
         )
-    for k in sources:
-        if k not in _GEOMETRY_FIELDS:
-            raise ConfigError(
-                f"electrode design: sources: unknown key {k!r}; valid keys are "
-                f"{list(_GEOMETRY_FIELDS)}"
-            )
+    check_keys(sources, _GEOMETRY_FIELDS, where="electrode design: sources")
     merged["sources"] = sources
     try:
         return ElectrodeDesign(**merged)
@@ -652,12 +638,7 @@ def load_design(name_or_path: "str | Path | ElectrodeDesign" = DEFAULT_DESIGN) -
         path.exists() and path.is_file())
     if not looks_like_file:
         return _builtin(text)
-    if not path.is_file():
-        raise ConfigError(f"design: expected an existing .toml file, got {text!r} (not found)")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"design: could not read the TOML file {text!r}: {exc}") from exc
+    data = read_toml(path, name="design", what="electrode design file")
     if "design" in data:
         if set(data) - {"design"}:
             raise ConfigError(

@@ -20,10 +20,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .._files import atomic_file
+from .._files import atomic_file, cache_dir
 from .._version import __version__
 from ..electrode import ElectrodeDesign, load_design
 from ..errors import InsertionError
+from ..ssm import default_model, default_model_path
 from .lumen import SweptLumen
 from .patient import SectionCoordinates, scala_tympani_lumen, to_section_coordinates
 from .rod import InsertionConfig, InsertionResult, RodModel, simulate_insertion
@@ -185,12 +186,6 @@ def _reference_from_result(model, design, cfg, lumen: SweptLumen, res: Insertion
     )
 
 
-def _cache_dir() -> Path:
-    base = os.environ.get("CIMODEL_CACHE_DIR")
-    root = Path(base) if base else Path.home() / ".cache" / "cimodel"
-    return root / "insertions"
-
-
 def reference_path(model_path: str | os.PathLike, design: str) -> Path:
     """Where the reference insertion of ``design`` is stored beside a model file."""
     p = Path(model_path)
@@ -203,10 +198,9 @@ def reference_insertion(model=None, design: ElectrodeDesign | str = "FLEX28", *,
     """The reference insertion of ``design`` in ``model``: stored, cached, or simulated now.
 
     Looks beside the model file first (the shipped model carries one per built-in design),
-    then in the disk cache; otherwise simulates it (tens of seconds) and caches it.
+    then in the disk cache (``insertions`` in :func:`cimodel._files.cache_dir`); otherwise
+    simulates it (tens of seconds) and caches it.
     """
-    from ..ssm import default_model, default_model_path
-
     if model is None:
         model, model_path = default_model(), default_model_path()
     design = load_design(design) if not isinstance(design, ElectrodeDesign) else design
@@ -215,7 +209,7 @@ def reference_insertion(model=None, design: ElectrodeDesign | str = "FLEX28", *,
     candidates = []
     if model_path is not None:
         candidates.append(reference_path(model_path, design.name))
-    cached = _cache_dir() / f"{fp}-{design.name.upper()}-{key}.npz"
+    cached = cache_dir("insertions") / f"{fp}-{design.name.upper()}-{key}.npz"
     candidates.append(cached)
     for c in candidates:
         if c.is_file():

@@ -2,29 +2,9 @@
 
 Material tables map label names (``bone``, ``cochlea``, ``silicone``, ``contact_1`` …
 ``contact_12``) to resistivity (Ω·m) and conductivity (S/m); the default is Table 1 of
-Mangado et al. (``"mangado2018"``).
+Mangado et al. (``"mangado2018"``). The public names are listed once, in the ``__all__`` of
+:mod:`cimodel.materials.tables`.
 """
 
-from .tables import (
-    BUILTIN_TABLES,
-    MODEL_LABELS,
-    N_CHANNELS,
-    Material,
-    MaterialTable,
-    Stimulation,
-    contact_label,
-    load_material_table,
-    material_table,
-)
-
-__all__ = [
-    "Material",
-    "MaterialTable",
-    "Stimulation",
-    "MODEL_LABELS",
-    "N_CHANNELS",
-    "BUILTIN_TABLES",
-    "material_table",
-    "load_material_table",
-    "contact_label",
-]
+from .tables import *  # noqa: F403
+from .tables import __all__ as __all__

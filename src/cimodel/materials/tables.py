@@ -19,10 +19,11 @@ from dataclasses import dataclass, field, replace
 from os import PathLike
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Iterable, Iterator, Mapping, Sequence
+from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
 
+from .._toml import check_keys, read_toml
 from ..errors import ConfigError
 from ..volume.mesh import LABEL_NAMES
 
@@ -343,19 +344,6 @@ def material_table(name: str = "mangado2018") -> MaterialTable:
 # TOML loader
 
 _CONTACTS_KEY = "contacts"
-
-
-def _tomllib() -> Any:
-    try:
-        import tomllib  # Python >= 3.11
-    except ImportError:  # pragma: no cover - Python 3.10
-        try:
-            import tomli as tomllib  # type: ignore[no-redef]
-        except ImportError:
-            raise ConfigError("reading TOML needs Python >= 3.11 or the 'tomli' package") from None
-    return tomllib
-
-
 _TOP_KEYS = ("name", "description", "base", "materials")
 _ENTRY_KEYS = ("resistivity", "conductivity", "source")
 
@@ -401,17 +389,10 @@ def load_material_table(path: str | PathLike[str]) -> MaterialTable:
         ones), a value is not positive, an entry gives both or neither of resistivity and
         conductivity, or a label is left without a material.
     """
-    tomllib = _tomllib()
     p = Path(path)
-    try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"path: material table file not found: {str(p)!r}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"path: {str(p)!r} is not valid TOML ({exc})") from None
+    data = read_toml(p, name="path", what="material table file")
     where = f"{p.name}"
-    _reject_unknown(data, _TOP_KEYS, where)
+    check_keys(data, _TOP_KEYS, where=where)
 
     name = data.get("name", p.stem)
     if not isinstance(name, str) or not name:
@@ -433,7 +414,7 @@ def load_material_table(path: str | PathLike[str]) -> MaterialTable:
     entries = data.get("materials", {})
     if not isinstance(entries, dict):
         raise ConfigError(f"{where}: materials: expected a table, got {entries!r}")
-    _reject_unknown(entries, (*MODEL_LABELS, _CONTACTS_KEY), f"{where}: materials")
+    check_keys(entries, (*MODEL_LABELS, _CONTACTS_KEY), where=f"{where}: materials")
     parsed = {
         key: _parse_entry(value, f"{where}: materials.{key}", f"{name} ({p.name})")
         for key, value in entries.items()
@@ -453,18 +434,12 @@ def load_material_table(path: str | PathLike[str]) -> MaterialTable:
     return table
 
 
-def _reject_unknown(data: Mapping[str, Any], valid: Sequence[str], where: str) -> None:
-    unknown = [k for k in data if k not in valid]
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown}; valid keys are {list(valid)}")
-
-
 def _parse_entry(value: Any, where: str, default_source: str) -> Material:
     if not isinstance(value, dict):
         raise ConfigError(
             f"{where}: expected a table with resistivity or conductivity, got {value!r}"
         )
-    _reject_unknown(value, _ENTRY_KEYS, where)
+    check_keys(value, _ENTRY_KEYS, where=where)
     has_r, has_c = "resistivity" in value, "conductivity" in value
     if has_r == has_c:
         raise ConfigError(

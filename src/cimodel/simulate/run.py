@@ -41,6 +41,7 @@ from .._files import staged_dir
 from .._validation import check_positive
 from .._version import __version__
 from ..errors import CimodelError, ConfigError
+from ..materials import N_CHANNELS
 from ..volume.mesh import TetMesh
 from .response import AF_THRESHOLD_V_PER_MM2, FiberResponse, Stimulus, fiber_response
 from .solver import DEFAULT_RTOL, Solution, contact_channels, solve
@@ -50,7 +51,6 @@ __all__ = ["SimulationResult", "run", "parse_contacts", "parse_return", "load_mo
 logger = logging.getLogger(__name__)
 
 _MESH_FILES = ("mesh.vtu", "mesh.msh", "mesh.xdmf")
-N_CHANNELS = 12
 
 
 @dataclass(frozen=True, repr=False)
