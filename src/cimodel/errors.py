@@ -20,6 +20,9 @@ __all__ = [
     "RoundWindowPlaneError",
     "IntersectionError",
     "ExportError",
+    "FormatError",
+    "ReadError",
+    "WriteError",
 ]
 
 
@@ -83,3 +86,17 @@ class IntersectionError(MeshingError):
 
 class ExportError(CimodelError, ValueError):
     """A file could not be written or read in the requested format."""
+
+
+class FormatError(ExportError):
+    """No registered format has the given name or file-name ending, or the format does not
+    fit the request (a read-only format to write, an option it does not have)."""
+
+
+class ReadError(ExportError):
+    """A file is missing or cannot be read as its format (not that format, inconsistent)."""
+
+
+class WriteError(ExportError):
+    """A file could not be written (a folder in its place, a failure of the library or the
+    operating system)."""

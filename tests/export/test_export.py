@@ -14,6 +14,7 @@ import cimodel
 from cimodel import export
 from cimodel.errors import ConfigError, ExportError
 from cimodel.export import meshio_formats
+from cimodel.io import FormatError, ReadError, WriteError
 from cimodel.materials import Stimulation, material_table
 from cimodel.volume import LABEL_NAMES, TetMesh
 from cimodel.volume.mesh import tet_volumes
@@ -83,7 +84,7 @@ def small_mesh() -> TetMesh:
     """
     pts, tets = kuhn_cubes(3)
     pts = pts / 3.0 + [0.1, 0.2, 0.7]
-    return TetMesh(pts, oriented(pts, tets), np.repeat([1, 2, 6], 6))
+    return TetMesh(pts, oriented(pts, tets), np.repeat([1, 2, 6], 6), LABEL_NAMES)
 
 
 def box_with_sphere(h: float) -> TetMesh:
@@ -112,7 +113,7 @@ def box_with_sphere(h: float) -> TetMesh:
         gmsh.finalize()
     tets, labels = np.vstack(tets), np.concatenate(labels)
     perm = np.random.default_rng(0).permutation(len(tets))  # labels not grouped
-    return TetMesh(xyz, oriented(xyz, tets[perm]), labels[perm])
+    return TetMesh(xyz, oriented(xyz, tets[perm]), labels[perm], LABEL_NAMES)
 
 
 @pytest.fixture(scope="module")
@@ -202,7 +203,7 @@ def test_custom_label_names_survive(tmp_path, small_mesh, fmt):
 
 def test_unused_nodes_survive_msh41_vtu_xdmf(tmp_path, small_mesh):
     pts = np.vstack([small_mesh.points, [[5.0, 5.0, 5.0]]])
-    m = TetMesh(pts, small_mesh.tets, small_mesh.labels)
+    m = TetMesh(pts, small_mesh.tets, small_mesh.labels, LABEL_NAMES)
     for fmt in ("msh", "vtu", "xdmf", "inp"):
         got = export.read(export.write(tmp_path / f"m.{fmt}", m))
         np.testing.assert_allclose(got.points, pts, rtol=0, atol=1e-15)
@@ -558,7 +559,7 @@ def test_register_custom_format(tmp_path, small_mesh):
 
     def reader(path):
         with np.load(path) as d:
-            return TetMesh(d["points"], d["tets"], d["labels"])
+            return TetMesh(d["points"], d["tets"], d["labels"], LABEL_NAMES)
 
     try:
         fmt = export.register_format("npz-test", [".npz"], writer, reader)
@@ -631,3 +632,34 @@ def test_vtu_is_readable_by_vtk(tmp_path, small_mesh):
         vtk_to_numpy(grid.GetCellData().GetArray("label")), small_mesh.labels
     )
     np.testing.assert_array_equal(vtk_to_numpy(grid.GetPoints().GetData()), small_mesh.points)
+
+
+# --- the shared registry mechanism ----------------------------------------------------
+
+
+def test_every_writer_with_a_reader_has_a_round_trip():
+    both = sorted(n for n, f in export.MESH_FORMATS.items() if f.writer and f.reader)
+    assert both == sorted({case[0] for case in ROUND_TRIPS})
+    assert export.formats()["materials.json"].reader is None  # read_materials_json's test
+
+
+def test_typed_errors(tmp_path, monkeypatch, small_mesh):
+    with pytest.raises(FormatError, match="Unknown format 'stl'"):
+        export.write(tmp_path / "m.stl", small_mesh, format="stl")
+    with pytest.raises(FormatError, match="cannot infer the format"):
+        export.read(tmp_path / "m.stl")
+    with pytest.raises(FormatError, match="has no option"):
+        export.write(tmp_path / "m.vtu", small_mesh, msh_version=2.2)
+    with pytest.raises(FormatError, match="cannot be read as a mesh"):
+        export.read(tmp_path / "m.materials.json")
+    with pytest.raises(ReadError, match="no such file"):
+        export.read(tmp_path / "missing.vtu")
+    (tmp_path / "bad.vtu").write_text("<VTKFile>")
+    with pytest.raises(ReadError, match=r"reading '.*bad\.vtu' as 'vtu' failed"):
+        export.read(tmp_path / "bad.vtu")
+    with pytest.raises(WriteError, match="the directory .* does not exist"):
+        export.write(tmp_path / "no" / "m.vtu", small_mesh)
+    monkeypatch.setattr(meshio.vtu, "write", _failing())
+    with pytest.raises(WriteError, match="disk full"):
+        export.write(tmp_path / "m.vtu", small_mesh)
+    assert listing(tmp_path) == ["bad.vtu"]

@@ -17,20 +17,24 @@ from cimodel.anatomy.measures import cochlear_angles
 from cimodel.errors import ConfigError, ExportError, GeometryError
 from cimodel.fibers import (
     DEFAULT_COMPARTMENTS,
+    FIBER_FORMATS,
     FiberBundle,
     FiberConfig,
     build_fibers,
     fiber_spline,
     greenwood_cf_hz,
+    read_fibers,
     read_fibers_csv,
     read_fibers_vtp,
     render_fibers,
     sample_fiber,
+    write_fibers,
     write_fibers_csv,
     write_fibers_vtp,
 )
 from cimodel.geometry.curves import nearest_on_polyline, resample_uniform
 from cimodel.geometry.surface import TriSurface
+from cimodel.io import FormatError, ReadError
 from cimodel.ssm import default_model
 
 GREENWOOD_BASE_HZ = 165.4 * (10**2.1 - 0.88)  # x = 1 (base): about 20.7 kHz
@@ -427,3 +431,35 @@ def test_render_fibers(tmp_path, ssm_cochlea):
     assert red.sum() > 500 and blue.sum() > 2000
     with pytest.raises(ConfigError, match="out_png"):
         render_fibers(ssm_cochlea, b, tmp_path / "fibres.jpg")
+
+
+# --------------------------------------------------------------------------- the registry
+def test_every_fibre_writer_has_a_reader_and_a_round_trip(tmp_path, cochlea):
+    b = build_fibers(cochlea, FiberConfig(count=12, compartment_spacing_mm=0.2))
+    assert sorted(FIBER_FORMATS) == ["csv", "vtp"]
+    for name, fmt in FIBER_FORMATS.items():
+        assert fmt.writer is not None and fmt.reader is not None
+        path = write_fibers(tmp_path / f"fibres.{name}", b)
+        _assert_same(read_fibers(path), b)
+        _assert_same(read_fibers(path, format=name), b)
+
+
+def test_the_registry_writes_the_same_bytes_as_the_named_writers(tmp_path, bundle):
+    a = write_fibers_csv(tmp_path / "a" / "fibers.csv", bundle).read_bytes()
+    b = write_fibers(tmp_path / "b" / "fibers.csv", bundle, format="csv").read_bytes()
+    assert a == b
+
+
+def test_fibre_file_names_must_fit_their_format(tmp_path, bundle):
+    with pytest.raises(FormatError, match=r"expected a file name ending in \.vtp, got"):
+        write_fibers(tmp_path / "f.vtk", bundle, format="vtp")
+    with pytest.raises(FormatError, match="cannot infer the format"):
+        write_fibers(tmp_path / "f.txt", bundle)
+    with pytest.raises(FormatError, match="Unknown format 'npz'"):
+        read_fibers(tmp_path / "f.csv", format="npz")
+    with pytest.raises(ReadError, match="no file at"):
+        read_fibers(tmp_path / "missing.csv")
+    (tmp_path / "latin1.csv").write_bytes(b"# \xe9\n")
+    with pytest.raises(ReadError, match=r"reading '.*latin1\.csv' as 'csv' failed"):
+        read_fibers(tmp_path / "latin1.csv")  # the decoding error, wrapped
+    assert [p.name for p in tmp_path.iterdir()] == ["latin1.csv"]

@@ -1,4 +1,4 @@
-"""Export of the labelled volume model: a meshio-style format registry.
+"""Export of the labelled volume model: the registry of mesh formats (meshio's habit).
 
 >>> from cimodel import export
 >>> sorted(export.formats())
@@ -6,16 +6,18 @@
 
 ``export.write(path, mesh, format=None, materials=None, stimulation=None, **opts)`` picks
 the format from the name or the extension; ``export.read(path)`` returns a
-:class:`~cimodel.volume.TetMesh`. Each format module registers itself on import; gmsh,
-meshio and h5py are imported only when a file is written or read. A writer of a new format
+:class:`~cimodel.volume.TetMesh`. Each format module registers itself in
+:data:`MESH_FORMATS` on import (the one registry mechanism of :mod:`cimodel.io.registry`);
+gmsh is started only when a ``.msh`` file is written or read. A writer of a new format
 writes through :func:`atomic_file` (a temporary file renamed into place), so that a failed
 write leaves no half-written file.
 """
 
 from .._files import atomic_file
+from ..io.registry import Format
 from . import gmsh_msh, materials_json, meshio_formats  # noqa: F401  (register formats)
 from ._registry import (
-    Format,
+    MESH_FORMATS,
     deregister_format,
     format_for_path,
     formats,
@@ -28,6 +30,7 @@ from .materials_json import MaterialsFile, read_materials_json, write_materials_
 
 __all__ = [
     "Format",
+    "MESH_FORMATS",
     "atomic_file",
     "register_format",
     "deregister_format",

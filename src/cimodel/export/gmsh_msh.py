@@ -35,9 +35,11 @@ import numpy as np
 from .._files import atomic_file
 from ..errors import ExportError
 from ..geometry.gmsh_session import gmsh_session
+from ..io.registry import ReadError
 from ..materials.tables import MaterialTable, Stimulation
 from ..volume.mesh import LABEL_NAMES, TetMesh
 from ._registry import (
+    check_flag,
     file_metadata,
     label_names_from_metadata,
     metadata_json,
@@ -65,7 +67,6 @@ _HIGH_ORDER_TETS = {11, 29, 30, 31}
 
 #: Outward faces of a positively oriented tetrahedron (a, b, c, d).
 _TET_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
-
 
 
 def label_boundaries(mesh: TetMesh) -> list[tuple[int, int, np.ndarray]]:
@@ -148,16 +149,12 @@ def write_msh(
 ) -> None:
     """Write ``mesh`` as a Gmsh ``.msh`` file through the gmsh API.
 
+    Takes the arguments of :func:`cimodel.export.write`. The file is written to a temporary
+    name, then renamed; ``materials`` and ``stimulation`` are recorded in the ``$cimodel``
+    metadata section.
+
     Parameters
     ----------
-    path : Path
-        Output file (written to a temporary name, then renamed).
-    mesh : TetMesh
-        Points (mm), tetrahedra and labels.
-    materials : MaterialTable, optional
-        Recorded in the ``$cimodel`` metadata section.
-    stimulation : Stimulation, optional
-        Recorded in the ``$cimodel`` metadata section.
     msh_version : {4.1, 2.2}
         File format version; 4.1 by default, 2.2 for older solvers (tetrahedra grouped by
         label, unused nodes dropped, see the module notes).
@@ -174,10 +171,8 @@ def write_msh(
         On a bad option or a gmsh failure.
     """
     version = _check_version(msh_version)
-    if not isinstance(binary, bool):
-        raise ExportError(f"binary: expected True or False, got {binary!r}")
-    if not isinstance(boundaries, bool):
-        raise ExportError(f"boundaries: expected True or False, got {boundaries!r}")
+    check_flag("binary", binary)
+    check_flag("boundaries", boundaries)
     pts, tets, labels = mesh.points, mesh.tets, mesh.labels
     ids = np.unique(labels).tolist()
     meta = file_metadata(mesh, f"msh{version}", materials, stimulation)
@@ -264,7 +259,7 @@ def read_msh(path: Path) -> TetMesh:
 
     Raises
     ------
-    ExportError
+    ReadError
         If the file holds no tetrahedra, or higher-order tetrahedra.
     """
     with _msh_named(Path(path)) as src, gmsh_session("cimodel-msh-reader") as (gmsh, _):
@@ -300,7 +295,7 @@ def read_msh(path: Path) -> TetMesh:
             types, etags, enodes = model.mesh.getElements(3, ent)
             for typ, et, en in zip(types, etags, enodes, strict=True):
                 if typ in _HIGH_ORDER_TETS:
-                    raise ExportError(
+                    raise ReadError(
                         f"{path}: higher-order tetrahedra (gmsh type {typ}) are not supported; "
                         "expected linear 4-node tetrahedra"
                     )
@@ -322,7 +317,7 @@ def read_msh(path: Path) -> TetMesh:
                 enodes_all.append(np.asarray(en, dtype=np.int64).reshape(-1, 4))
                 labels_all.append(np.full(len(et), lab, dtype=np.int32))
     if not etags_all:
-        raise ExportError(f"{path}: no tetrahedra found, expected a volume mesh")
+        raise ReadError(f"{path}: no tetrahedra found, expected a volume mesh")
     etags = np.concatenate(etags_all)
     order = np.argsort(etags, kind="stable")
     enodes = np.concatenate(enodes_all)[order]
@@ -335,7 +330,7 @@ def read_msh(path: Path) -> TetMesh:
     if np.any(idx >= len(sorted_tags)) or np.any(
         sorted_tags[np.minimum(idx, len(sorted_tags) - 1)] != enodes
     ):
-        raise ExportError(f"{path}: tetrahedra reference undefined nodes")
+        raise ReadError(f"{path}: tetrahedra reference undefined nodes")
 
     meta_names = label_names_from_metadata(meta)
     label_names = {}

@@ -38,6 +38,7 @@ import numpy as np
 from .._files import atomic_file
 from .._version import __version__
 from ..errors import ConfigError, ExportError
+from ..io.registry import ReadError, WriteError
 from ..materials.tables import Material, MaterialTable, Stimulation
 from ..volume.mesh import TetMesh
 from ._registry import register_format
@@ -149,8 +150,8 @@ def write_materials_json(
     ConfigError
         If a label has no material, a stimulated contact is not a label, or the label
         mapping is malformed.
-    ExportError
-        If the file cannot be written.
+    WriteError
+        If the file cannot be written (an :class:`~cimodel.errors.ExportError`).
     """
     ids, stats = _label_ids(mesh_or_label_ids)
     if not isinstance(materials, MaterialTable):
@@ -186,12 +187,12 @@ def write_materials_json(
     }
     p = Path(path)
     if not (p.parent if str(p.parent) else Path(".")).is_dir():
-        raise ExportError(f"path: the directory {str(p.parent)!r} does not exist")
+        raise WriteError(f"path: the directory {str(p.parent)!r} does not exist")
     try:
         with atomic_file(p) as tmp:
             tmp.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     except OSError as exc:
-        raise ExportError(f"writing {str(p)!r} failed: {exc}") from exc
+        raise WriteError(f"writing {str(p)!r} failed: {exc}") from exc
     logger.info("wrote %s (%d labels, table '%s')", p, len(labels), materials.name)
     return p
 
@@ -201,21 +202,22 @@ def read_materials_json(path: str | PathLike[str]) -> MaterialsFile:
 
     Raises
     ------
-    ExportError
-        If the file is missing, not JSON, or not a ``cimodel-materials`` file.
+    ReadError
+        If the file is missing, not JSON, or not a ``cimodel-materials`` file (an
+        :class:`~cimodel.errors.ExportError`).
     """
     p = Path(path)
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ExportError(f"path: no such file {str(p)!r}") from None
+        raise ReadError(f"path: no such file {str(p)!r}") from None
     except json.JSONDecodeError as exc:
-        raise ExportError(f"{p}: not valid JSON ({exc})") from None
+        raise ReadError(f"{p}: not valid JSON ({exc})") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT_NAME:
         got = doc.get("format") if isinstance(doc, dict) else doc
-        raise ExportError(f"{p}: expected format '{FORMAT_NAME}', got {got!r}")
+        raise ReadError(f"{p}: expected format '{FORMAT_NAME}', got {got!r}")
     if doc.get("format_version") != FORMAT_VERSION:
-        raise ExportError(
+        raise ReadError(
             f"{p}: expected format_version {FORMAT_VERSION}, got {doc.get('format_version')!r}"
         )
     try:
@@ -239,7 +241,7 @@ def read_materials_json(path: str | PathLike[str]) -> MaterialsFile:
             cimodel_version=str(doc["cimodel_version"]),
         )
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise ExportError(f"{p}: malformed {FORMAT_NAME} file ({exc})") from None
+        raise ReadError(f"{p}: malformed {FORMAT_NAME} file ({exc})") from None
 
 
 def _write_via_registry(

@@ -13,6 +13,9 @@ Every file carries the metadata record of :func:`~cimodel.export._registry.file_
 element (VTU, XDMF; also as attributes of the HDF5 root), or as ``**`` comment lines at the
 end (inp). meshio's VTU writer changes the cell sets of the object it gets, so each write
 builds a fresh ``meshio.Mesh``.
+
+The writers take the arguments of :func:`cimodel.export.write` (``path``, ``mesh``,
+``materials``, ``stimulation``) and their own format options, documented with each.
 """
 
 from __future__ import annotations
@@ -24,20 +27,24 @@ import re
 from pathlib import Path
 from typing import Any
 
+import h5py
+import meshio
 import numpy as np
 
-from .._files import atomic_file
+from .._files import atomic_file, staged_files
 from .._version import __version__
 from ..errors import ExportError
+from ..io.registry import ReadError
 from ..materials.tables import MaterialTable, Stimulation
 from ..volume.mesh import LABEL_NAMES, TetMesh
 from ._registry import (
     METADATA_TAG,
+    check_choice,
+    check_flag,
     file_metadata,
     label_names_from_metadata,
     metadata_json,
     register_format,
-    staging_dir,
 )
 
 __all__ = ["write_vtu", "read_vtu", "write_xdmf", "read_xdmf", "write_inp", "read_inp"]
@@ -52,12 +59,6 @@ _INP_CHUNK = 80 - len(_INP_PREFIX)  # keep comment lines within the classic 80-c
 _TAIL_BYTES = 1 << 16
 
 
-def _meshio() -> Any:
-    import meshio
-
-    return meshio
-
-
 def _cell_data(mesh: TetMesh, materials: MaterialTable | None) -> dict[str, list[np.ndarray]]:
     data = {LABEL_ARRAY: [np.asarray(mesh.labels, dtype=np.int32).copy()]}
     if materials is not None:
@@ -67,14 +68,21 @@ def _cell_data(mesh: TetMesh, materials: MaterialTable | None) -> dict[str, list
     return data
 
 
-def _fresh_meshio_mesh(mesh: TetMesh, **kwargs: Any) -> Any:
+def _fresh_meshio_mesh(mesh: TetMesh, **kwargs: Any) -> meshio.Mesh:
     # A new object with copies of the arrays for every writer (meshio may modify them).
-    meshio = _meshio()
     return meshio.Mesh(
         np.array(mesh.points, dtype=np.float64),
         [("tetra", np.array(mesh.tets, dtype=np.int64))],
         **kwargs,
     )
+
+
+def _labelled_mesh(
+    mesh: TetMesh, fmt: str, materials: MaterialTable | None, stimulation: Stimulation | None
+) -> tuple[meshio.Mesh, dict[str, Any]]:
+    """A fresh meshio mesh with the cell data of :func:`_cell_data`, and the file's metadata."""
+    m = _fresh_meshio_mesh(mesh, cell_data=_cell_data(mesh, materials))
+    return m, file_metadata(mesh, fmt, materials, stimulation)
 
 
 def _append_xml_comment(path: Path, meta: dict[str, Any]) -> None:
@@ -108,14 +116,14 @@ def _to_tetmesh(m: Any, path: Path, meta: dict[str, Any] | None) -> TetMesh:
     if others:
         logger.warning("%s: cells of type %s ignored (only tetra is read)", path, others)
     if not blocks:
-        raise ExportError(f"{path}: no tetrahedra found, expected a volume mesh")
+        raise ReadError(f"{path}: no tetrahedra found, expected a volume mesh")
     tets = np.concatenate([np.asarray(m.cells[i].data, dtype=np.int64) for i in blocks])
     key = next(
         (k for k in (LABEL_ARRAY, "gmsh:physical", "medit:ref", "cell_tags") if k in m.cell_data),
         None,
     )
     if key is None:
-        raise ExportError(
+        raise ReadError(
             f"{path}: no cell data '{LABEL_ARRAY}' found; arrays present: {sorted(m.cell_data)}"
         )
     labels = np.concatenate([np.asarray(m.cell_data[key][i]).ravel() for i in blocks])
@@ -149,30 +157,20 @@ def write_vtu(
 ) -> None:
     """Write ``mesh`` as VTK XML unstructured grid (``.vtu``) with cell data ``label``.
 
+    The file is written to a temporary name, then renamed. ``materials`` adds cell data
+    ``conductivity_S_per_m`` and ``resistivity_ohm_m``; it and ``stimulation`` are recorded
+    in the metadata comment.
+
     Parameters
     ----------
-    path : Path
-        Output file (written to a temporary name, then renamed).
-    mesh : TetMesh
-    materials : MaterialTable, optional
-        Adds cell data ``conductivity_S_per_m`` and ``resistivity_ohm_m``; recorded in the
-        metadata comment.
-    stimulation : Stimulation, optional
-        Recorded in the metadata comment.
     binary : bool
         Base64-encoded binary arrays (default) instead of ASCII.
     compression : {"zlib", "lzma", None}
         Compression of binary arrays.
     """
-    if not isinstance(binary, bool):
-        raise ExportError(f"binary: expected True or False, got {binary!r}")
-    if compression not in _VTU_COMPRESSION:
-        raise ExportError(
-            f"compression: expected one of {list(_VTU_COMPRESSION)}, got {compression!r}"
-        )
-    meshio = _meshio()
-    m = _fresh_meshio_mesh(mesh, cell_data=_cell_data(mesh, materials))
-    meta = file_metadata(mesh, "vtu", materials, stimulation)
+    check_flag("binary", binary)
+    check_choice("compression", compression, _VTU_COMPRESSION)
+    m, meta = _labelled_mesh(mesh, "vtu", materials, stimulation)
     with atomic_file(path) as tmp:
         meshio.vtu.write(str(tmp), m, binary=binary, compression=compression if binary else None)
         _append_xml_comment(tmp, meta)
@@ -180,7 +178,6 @@ def write_vtu(
 
 def read_vtu(path: Path) -> TetMesh:
     """Read a ``.vtu`` file with a ``label`` cell-data array into a :class:`TetMesh`."""
-    meshio = _meshio()
     return _to_tetmesh(meshio.vtu.read(str(path)), path, _xml_metadata(path))
 
 
@@ -204,44 +201,29 @@ def write_xdmf(
     The grid is named ``"Grid"``, the cell data ``label`` (int32), plus
     ``conductivity_S_per_m`` and ``resistivity_ohm_m`` with materials.
 
+    Both files are written in a temporary folder beside ``path`` and moved into place, the
+    ``.h5`` first. ``materials`` and ``stimulation`` are recorded in the metadata (XML
+    comment and HDF5 root attributes).
+
     Parameters
     ----------
-    path : Path
-        Output ``.xdmf`` file. Both files are written in a temporary directory and moved
-        into place, the ``.h5`` first.
-    mesh : TetMesh
-    materials : MaterialTable, optional
-    stimulation : Stimulation, optional
-        Recorded in the metadata (XML comment and HDF5 root attributes).
     compression : {"gzip", None}
         HDF5 dataset compression (gzip level 4, as meshio).
     """
-    if compression not in _XDMF_COMPRESSION:
-        raise ExportError(
-            f"compression: expected one of {list(_XDMF_COMPRESSION)}, got {compression!r}"
-        )
-    import h5py
-
-    meshio = _meshio()
-    m = _fresh_meshio_mesh(mesh, cell_data=_cell_data(mesh, materials))
-    meta = file_metadata(mesh, "xdmf", materials, stimulation)
+    check_choice("compression", compression, _XDMF_COMPRESSION)
+    m, meta = _labelled_mesh(mesh, "xdmf", materials, stimulation)
     path = Path(path)
-    h5_final = path.with_suffix(".h5")
-    with staging_dir(path) as stage:
-        xdmf_tmp = stage / path.name
-        h5_tmp = xdmf_tmp.with_suffix(".h5")
+    # meshio writes the HDF5 file beside the XDMF one, under the name staged for it.
+    with staged_files(path.with_suffix(".h5"), path) as (h5_tmp, xdmf_tmp):
         meshio.xdmf.write(str(xdmf_tmp), m, data_format="HDF", compression=compression)
         with h5py.File(h5_tmp, "a") as h5:
             h5.attrs["cimodel_version"] = meta["cimodel_version"]
             h5.attrs[METADATA_TAG] = json.dumps(meta)
         _append_xml_comment(xdmf_tmp, meta)
-        os.replace(h5_tmp, h5_final)
-        os.replace(xdmf_tmp, path)
 
 
 def read_xdmf(path: Path) -> TetMesh:
     """Read an XDMF (+ HDF5) file with a ``label`` cell-data array into a :class:`TetMesh`."""
-    meshio = _meshio()
     return _to_tetmesh(meshio.xdmf.read(str(path)), path, _xml_metadata(path))
 
 
@@ -262,15 +244,11 @@ def write_inp(
     Node and element numbers are 1-based (``k + 1``). The metadata is appended as comment
     lines ``**cimodel-metadata:<json chunk>`` (at most 80 characters each).
 
+    The file is written to a temporary name, then renamed. ``materials`` and
+    ``stimulation`` are recorded in the metadata comment (no ``*MATERIAL`` cards are written).
+
     Parameters
     ----------
-    path : Path
-        Output file (written to a temporary name, then renamed).
-    mesh : TetMesh
-    materials : MaterialTable, optional
-        Recorded in the metadata comment (no ``*MATERIAL`` cards are written).
-    stimulation : Stimulation, optional
-        Recorded in the metadata comment.
     float_fmt : str
         Format of coordinates; the default ``".16e"`` (17 significant digits) round-trips
         float64 exactly.
@@ -281,7 +259,6 @@ def write_inp(
         raise ExportError(
             f"float_fmt: expected a float format such as '.16e', got {float_fmt!r}"
         ) from None
-    meshio = _meshio()
     sets = {
         mesh.label_names[lab]: [np.nonzero(mesh.labels == lab)[0]]
         for lab in np.unique(mesh.labels).tolist()
@@ -319,12 +296,11 @@ def read_inp(path: Path) -> TetMesh:
     in the file's metadata, else to :data:`LABEL_NAMES`; unknown names get new ids from 100
     up. Every tetrahedron must be in exactly one set.
     """
-    meshio = _meshio()
     m = meshio.abaqus.read(str(path))
     meta = _inp_metadata(path)
     blocks = [i for i, c in enumerate(m.cells) if c.type == "tetra"]
     if not blocks:
-        raise ExportError(f"{path}: no tetrahedra (C3D4) found, expected a volume mesh")
+        raise ReadError(f"{path}: no tetrahedra (C3D4) found, expected a volume mesh")
     others = sorted({c.type for c in m.cells if c.type != "tetra"})
     if others:
         logger.warning("%s: cells of type %s ignored (only tetra is read)", path, others)
@@ -353,11 +329,11 @@ def read_inp(path: Path) -> TetMesh:
             logger.warning("%s: element set %r is not a known label; given id %d", path, name, lab)
         sel = np.concatenate(idx)
         if np.any(labels[sel] != 0):
-            raise ExportError(f"{path}: element set {name!r} overlaps another set")
+            raise ReadError(f"{path}: element set {name!r} overlaps another set")
         labels[sel] = lab
         label_names[lab] = name
     if np.any(labels == 0):
-        raise ExportError(
+        raise ReadError(
             f"{path}: {int(np.count_nonzero(labels == 0))} tetrahedra are in no element set; "
             "expected one set per label"
         )

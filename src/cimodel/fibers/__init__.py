@@ -13,11 +13,20 @@ from .fibers import (
     greenwood_cf_hz,
     sample_fiber,
 )
-from .io import read_fibers_csv, read_fibers_vtp, write_fibers_csv, write_fibers_vtp
+from .io import (
+    FIBER_FORMATS,
+    read_fibers,
+    read_fibers_csv,
+    read_fibers_vtp,
+    write_fibers,
+    write_fibers_csv,
+    write_fibers_vtp,
+)
 from .render import render_fibers
 
 __all__ = [
     "DEFAULT_COMPARTMENTS",
+    "FIBER_FORMATS",
     "GREENWOOD_A_HZ",
     "GREENWOOD_ALPHA",
     "GREENWOOD_K",
@@ -27,10 +36,12 @@ __all__ = [
     "build_fibers",
     "fiber_spline",
     "greenwood_cf_hz",
+    "read_fibers",
     "read_fibers_csv",
     "read_fibers_vtp",
     "render_fibers",
     "sample_fiber",
+    "write_fibers",
     "write_fibers_csv",
     "write_fibers_vtp",
 ]

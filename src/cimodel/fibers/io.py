@@ -14,7 +14,10 @@ CSV
     metadata as JSON. The nodes are not stored: :func:`read_fibers_csv` samples them again
     from the three construction points and the node count, which gives the same nodes.
 
-Every writer writes to a temporary file in the target folder, then renames it.
+Both are formats of the registry :data:`FIBER_FORMATS` (:mod:`cimodel.io.registry`):
+:func:`write_fibers` and :func:`read_fibers` pick one by name or by the extension, which a
+fibre file's name must end in. Every writer writes to a temporary file in the target folder,
+then renames it.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import io as _io
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -33,9 +36,18 @@ from .._json import dumps
 from .._version import __version__
 from ..errors import CimodelError, ExportError
 from ..geometry.vtk_objects import pyvista
+from ..io.registry import FormatRegistry, ReadError
 from .fibers import FiberBundle, sample_fiber
 
-__all__ = ["read_fibers_csv", "read_fibers_vtp", "write_fibers_csv", "write_fibers_vtp"]
+__all__ = [
+    "FIBER_FORMATS",
+    "read_fibers",
+    "read_fibers_csv",
+    "read_fibers_vtp",
+    "write_fibers",
+    "write_fibers_csv",
+    "write_fibers_vtp",
+]
 
 #: Version of the layout of both file kinds.
 FORMAT_VERSION = 1
@@ -48,17 +60,13 @@ _CSV_COLUMNS = (
 )
 
 
-def _check_bundle(bundle: object) -> FiberBundle:
+def _check_bundle(path: Path, bundle: Any, options: Mapping[str, Any]) -> None:
     if not isinstance(bundle, FiberBundle):
         raise ExportError(f"bundle: expected a FiberBundle, got {type(bundle).__name__}")
-    return bundle
 
 
-def _check_suffix(path: str | os.PathLike, suffix: str) -> Path:
-    p = Path(path)
-    if p.suffix.lower() != suffix:
-        raise ExportError(f"path: expected a file name ending in {suffix}, got {str(p)!r}")
-    return p
+#: The fibre formats, by name; a file name must end in its format's extension.
+FIBER_FORMATS = FormatRegistry("fibre bundle", check=_check_bundle, strict_extensions=True)
 
 
 def _metadata_json(bundle: FiberBundle) -> str:
@@ -66,28 +74,7 @@ def _metadata_json(bundle: FiberBundle) -> str:
 
 
 # --------------------------------------------------------------------------- VTP
-def write_fibers_vtp(path: str | os.PathLike, bundle: FiberBundle) -> Path:
-    """Write the fibres as VTK polylines (XML PolyData, binary).
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The file, ending in ``.vtp``; missing folders are created.
-    bundle : FiberBundle
-        The fibres.
-
-    Returns
-    -------
-    Path
-        ``path``.
-
-    Raises
-    ------
-    ExportError
-        If the extension is not ``.vtp`` or ``bundle`` is not a FiberBundle.
-    """
-    p = _check_suffix(path, ".vtp")
-    b = _check_bundle(bundle)
+def _write_vtp(p: Path, b: FiberBundle) -> None:
     pv = pyvista()
     n = b.n_nodes
     pts = np.concatenate([b.points[i, : n[i]] for i in range(b.count)])
@@ -108,37 +95,13 @@ def write_fibers_vtp(path: str | os.PathLike, bundle: FiberBundle) -> Path:
     mesh.field_data["metadata"] = np.array([_metadata_json(b)])
     with atomic_file(p) as tmp:
         mesh.save(str(tmp), binary=True)
-    return p
 
 
-def read_fibers_vtp(path: str | os.PathLike) -> FiberBundle:
-    """Read fibres written by :func:`write_fibers_vtp`.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        A ``.vtp`` file.
-
-    Returns
-    -------
-    FiberBundle
-
-    Raises
-    ------
-    ExportError
-        If the file is missing, unreadable or lacks the fibre arrays.
-    """
-    p = _check_suffix(path, ".vtp")
-    if not p.is_file():
-        raise ExportError(f"path: no file at {str(p)!r}")
-    pv = pyvista()
-    try:
-        mesh = pv.read(str(p))
-    except Exception as exc:  # VTK raises several kinds
-        raise ExportError(f"{str(p)!r}: could not be read as VTK PolyData ({exc})") from exc
+def _read_vtp(p: Path) -> FiberBundle:
+    mesh = pyvista().read(str(p))
     missing = [k for k in ("fiber_id", *_CELL_SCALARS, "middle") if k not in mesh.cell_data]
     if "cimodel_fibers" not in mesh.field_data or missing:
-        raise ExportError(
+        raise ReadError(
             f"{str(p)!r}: not a cimodel fibre file (missing cell arrays {missing} or the "
             "'cimodel_fibers' field)"
         )
@@ -177,28 +140,7 @@ def read_fibers_vtp(path: str | os.PathLike) -> FiberBundle:
 
 
 # --------------------------------------------------------------------------- CSV
-def write_fibers_csv(path: str | os.PathLike, bundle: FiberBundle) -> Path:
-    """Write one row per fibre: position, angle, frequency, lengths and construction points.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The file, ending in ``.csv``; missing folders are created.
-    bundle : FiberBundle
-        The fibres.
-
-    Returns
-    -------
-    Path
-        ``path``.
-
-    Raises
-    ------
-    ExportError
-        If the extension is not ``.csv`` or ``bundle`` is not a FiberBundle.
-    """
-    p = _check_suffix(path, ".csv")
-    b = _check_bundle(bundle)
+def _write_csv(p: Path, b: FiberBundle) -> None:
     buf = _io.StringIO()
     buf.write(f"# cimodel nerve fibres, format {FORMAT_VERSION}, cimodel {__version__}; "
               "mm, degrees, Hz; one row per fibre\n")
@@ -216,32 +158,9 @@ def write_fibers_csv(path: str | os.PathLike, bundle: FiberBundle) -> Path:
         w.writerow(row)
     with atomic_file(p) as tmp:
         tmp.write_text(buf.getvalue(), encoding="utf-8")
-    return p
 
 
-def read_fibers_csv(path: str | os.PathLike) -> FiberBundle:
-    """Read a fibre table written by :func:`write_fibers_csv` and rebuild the nodes.
-
-    The nodes are sampled again along each fibre's B-spline through its start, middle and
-    end with the stored node count (:func:`cimodel.fibers.sample_fiber`).
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        A ``.csv`` file.
-
-    Returns
-    -------
-    FiberBundle
-
-    Raises
-    ------
-    ExportError
-        If the file is missing, has other columns or holds values that are not numbers.
-    """
-    p = _check_suffix(path, ".csv")
-    if not p.is_file():
-        raise ExportError(f"path: no file at {str(p)!r}")
+def _read_csv(p: Path) -> FiberBundle:
     meta: dict[str, Any] = {}
     data_lines = []
     for line in p.read_text(encoding="utf-8").splitlines():
@@ -255,15 +174,15 @@ def read_fibers_csv(path: str | os.PathLike) -> FiberBundle:
     parsed = list(csv.reader(data_lines))
     header, rows = (parsed[0], parsed[1:]) if parsed else (None, [])
     if header != _CSV_COLUMNS:
-        raise ExportError(f"{str(p)!r}: expected the columns {_CSV_COLUMNS}, got {header}")
+        raise ReadError(f"{str(p)!r}: expected the columns {_CSV_COLUMNS}, got {header}")
     if not rows:
-        raise ExportError(f"{str(p)!r}: no fibre rows")
+        raise ReadError(f"{str(p)!r}: no fibre rows")
     try:
         table = np.array([[float(v) for v in r] for r in rows], dtype=np.float64)
     except ValueError as exc:
-        raise ExportError(f"{str(p)!r}: a value is not a number ({exc})") from exc
+        raise ReadError(f"{str(p)!r}: a value is not a number ({exc})") from exc
     if table.shape[1] != len(_CSV_COLUMNS):
-        raise ExportError(f"{str(p)!r}: expected {len(_CSV_COLUMNS)} values per row")
+        raise ReadError(f"{str(p)!r}: expected {len(_CSV_COLUMNS)} values per row")
     table = table[np.argsort(table[:, 0], kind="stable")]
     col = {name: table[:, j] for j, name in enumerate(_CSV_COLUMNS)}
     xyz = {k: table[:, 7 + 3 * j : 10 + 3 * j] for j, k in enumerate(("start", "middle", "end"))}
@@ -277,7 +196,7 @@ def read_fibers_csv(path: str | os.PathLike) -> FiberBundle:
                                     n_nodes=int(n_nodes[i]), parametrization=param)
             points[i, : n_nodes[i]] = nodes
     except CimodelError as exc:
-        raise ExportError(f"{str(p)!r}: fibre {i} cannot be rebuilt ({exc})") from exc
+        raise ReadError(f"{str(p)!r}: fibre {i} cannot be rebuilt ({exc})") from exc
     return FiberBundle(
         points=points,
         n_nodes=n_nodes,
@@ -287,3 +206,90 @@ def read_fibers_csv(path: str | os.PathLike) -> FiberBundle:
         **{name: col[name] for name in _CELL_SCALARS},
         metadata=meta,
     )
+
+
+FIBER_FORMATS.register("vtp", [".vtp"], _write_vtp, _read_vtp,
+                       description="VTK XML PolyData, one polyline per fibre (binary)")
+FIBER_FORMATS.register("csv", [".csv"], _write_csv, _read_csv,
+                       description="one row per fibre; the nodes are sampled again on reading")
+
+
+# --------------------------------------------------------------------------- entry points
+def write_fibers(path: str | os.PathLike, bundle: FiberBundle, format: str | None = None) -> Path:
+    """Write the fibres in one of :data:`FIBER_FORMATS` (``"vtp"``, ``"csv"``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file, ending in the format's extension (``.vtp``, ``.csv``); missing folders
+        are created.
+    bundle : FiberBundle
+        The fibres: ``points`` (N, C, 3) float, mm, and their per-fibre values.
+    format : str, optional
+        The format name; inferred from the extension of ``path`` if omitted.
+
+    Returns
+    -------
+    Path
+        The file written, ``path`` itself.
+
+    Raises
+    ------
+    FormatError
+        If the format is unknown or ``path`` does not end in its extension.
+    ExportError
+        If ``bundle`` is not a FiberBundle, or the file cannot be written
+        (:class:`~cimodel.io.WriteError`).
+    """
+    return FIBER_FORMATS.write(path, bundle, format)
+
+
+def read_fibers(path: str | os.PathLike, format: str | None = None) -> FiberBundle:
+    """Read fibres written by :func:`write_fibers`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.vtp`` or ``.csv`` file.
+    format : str, optional
+        The format name; inferred from the extension of ``path`` if omitted.
+
+    Returns
+    -------
+    FiberBundle
+        From a CSV file, the nodes are sampled again along each fibre's B-spline through
+        its start, middle and end with the stored node count
+        (:func:`cimodel.fibers.sample_fiber`).
+
+    Raises
+    ------
+    FormatError
+        If the format is unknown or ``path`` does not end in its extension.
+    ReadError
+        If the file is missing, unreadable, lacks the fibre arrays or columns, or holds
+        values that are not numbers.
+    """
+    return FIBER_FORMATS.read(path, format)
+
+
+def write_fibers_vtp(path: str | os.PathLike, bundle: FiberBundle) -> Path:
+    """Write the fibres as VTK polylines (XML PolyData, binary): :func:`write_fibers` with
+    ``format="vtp"``, which gives the parameters and errors; ``path`` ends in ``.vtp``."""
+    return write_fibers(path, bundle, "vtp")
+
+
+def read_fibers_vtp(path: str | os.PathLike) -> FiberBundle:
+    """Read a ``.vtp`` fibre file: :func:`read_fibers` with ``format="vtp"``."""
+    return read_fibers(path, "vtp")
+
+
+def write_fibers_csv(path: str | os.PathLike, bundle: FiberBundle) -> Path:
+    """Write one row per fibre (position, angle, frequency, lengths, construction points):
+    :func:`write_fibers` with ``format="csv"``; ``path`` ends in ``.csv``."""
+    return write_fibers(path, bundle, "csv")
+
+
+def read_fibers_csv(path: str | os.PathLike) -> FiberBundle:
+    """Read a ``.csv`` fibre table and sample the nodes again: :func:`read_fibers` with
+    ``format="csv"``."""
+    return read_fibers(path, "csv")

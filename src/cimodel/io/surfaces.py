@@ -1,9 +1,10 @@
-"""Surface files: one registry of formats, chosen by file extension.
+"""Surface files: the registry :data:`SURFACE_FORMATS`, chosen by name or file extension.
 
 STL is read and written here (binary, or ASCII on reading) so that the vertex order is
 reproducible: STL stores triangles only, and vertices are numbered in the order they first
 occur in the triangles. Two STL files with the same triangles in the same order therefore
-give corresponded vertices. PLY, VTK, VTP and OBJ go through meshio, which keeps the order.
+give corresponded vertices. PLY, VTK and OBJ go through meshio, which keeps the order; VTP
+(read only) through VTK.
 """
 
 from __future__ import annotations
@@ -11,16 +12,31 @@ from __future__ import annotations
 import os
 import struct
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable, Mapping
 
+import meshio
 import numpy as np
 
 from .._files import atomic_file
 from .._version import __version__
 from ..errors import ExportError
 from ..geometry.surface import TriSurface
+from ..geometry.vtk_objects import pyvista
+from .registry import FormatRegistry, ReadError
 
 __all__ = ["SURFACE_FORMATS", "read_surface", "write_surface"]
+
+#: One binary STL record: normal, three vertices (float32) and the attribute count.
+_STL_RECORD = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+
+
+def _check_surface(path: Path, surface: Any, options: Mapping[str, Any]) -> None:
+    if not isinstance(surface, TriSurface):
+        raise ExportError(f"surface: expected a TriSurface, got {type(surface).__name__}")
+
+
+#: The surface formats, by name: ``write_surface`` and ``read_surface`` dispatch here.
+SURFACE_FORMATS = FormatRegistry("surface", check=_check_surface)
 
 
 def _write_stl(path: Path, surface: TriSurface) -> None:
@@ -29,10 +45,10 @@ def _write_stl(path: Path, surface: TriSurface) -> None:
     n = np.cross(b - a, c - a)
     nn = np.linalg.norm(n, axis=1, keepdims=True)
     n = np.divide(n, nn, out=np.zeros_like(n), where=nn > 0).astype("<f4")
-    rec = np.zeros(len(tri), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+    rec = np.zeros(len(tri), dtype=_STL_RECORD)
     rec["n"], rec["v"] = n, tri
     head = f"cimodel {__version__} binary STL".encode().ljust(80, b" ")[:80]
-    with open(path, "wb") as f:
+    with atomic_file(path) as tmp, open(tmp, "wb") as f:
         f.write(head)
         f.write(struct.pack("<I", len(tri)))
         f.write(rec.tobytes())
@@ -54,81 +70,128 @@ def _read_stl(path: Path) -> TriSurface:
     if len(data) >= 84:
         (count,) = struct.unpack("<I", data[80:84])
         if 84 + 50 * count == len(data):
-            rec = np.frombuffer(data[84:], dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+            rec = np.frombuffer(data[84:], dtype=_STL_RECORD)
             return _stable_unique(rec["v"].astype(np.float64))
     text = data.decode("ascii", errors="replace")
     if not text.lstrip().startswith("solid"):
-        raise ExportError(f"{path}: not a binary or ASCII STL file")
+        raise ReadError(f"{path}: not a binary or ASCII STL file")
     verts = [list(map(float, line.split()[1:4])) for line in text.splitlines() if line.strip().startswith("vertex")]
     if not verts or len(verts) % 3:
-        raise ExportError(f"{path}: ASCII STL with {len(verts)} vertices, expected a multiple of 3")
+        raise ReadError(f"{path}: ASCII STL with {len(verts)} vertices, expected a multiple of 3")
     return _stable_unique(np.asarray(verts).reshape(-1, 3, 3))
 
 
-def _write_meshio(fmt: str) -> Callable[[Path, TriSurface], None]:
-    def write(path: Path, surface: TriSurface) -> None:
-        import meshio
+def _meshio_writer(fmt: str) -> Callable[[Path, TriSurface], None]:
+    kwargs = {"binary": True} if fmt in ("ply", "vtk") else {}
+    # PLY stores 32-bit indices; given them, meshio does not warn on stderr that it casts.
+    index = np.int32 if fmt == "ply" else None
 
-        mesh = meshio.Mesh(np.asarray(surface.points), [("triangle", np.asarray(surface.faces))])
-        kwargs = {"binary": True} if fmt in ("ply", "vtk") else {}
-        meshio.write(path, mesh, file_format=fmt, **kwargs)
+    def write(path: Path, surface: TriSurface) -> None:
+        faces = np.asarray(surface.faces, dtype=index)
+        mesh = meshio.Mesh(np.asarray(surface.points), [("triangle", faces)])
+        with atomic_file(path) as tmp:
+            meshio.write(tmp, mesh, file_format=fmt, **kwargs)
 
     return write
 
 
-def _read_meshio(path: Path) -> TriSurface:
-    import meshio
-
-    try:
-        mesh = meshio.read(path)
-    except Exception as exc:  # meshio raises many kinds
-        raise ExportError(f"{path}: could not be read as a surface ({exc})") from exc
-    tris = [c.data for c in mesh.cells if c.type == "triangle"]
+def _triangles(path: Path, points: np.ndarray, tris: list[np.ndarray]) -> TriSurface:
+    """The surface of the triangles ``tris`` (blocks of (k, 3) indices into ``points``);
+    points used by no triangle are dropped, the order of the others kept."""
     if not tris:
-        raise ExportError(f"{path}: no triangles found")
+        raise ReadError(f"{path}: no triangles found")
     faces = np.concatenate(tris)
     used = np.unique(faces)
-    if len(used) != len(mesh.points):  # drop unreferenced points, keeping the order
-        remap = -np.ones(len(mesh.points), dtype=np.int64)
+    if len(used) != len(points):
+        remap = -np.ones(len(points), dtype=np.int64)
         remap[used] = np.arange(len(used))
-        return TriSurface(mesh.points[used, :3], remap[faces])
-    return TriSurface(mesh.points[:, :3], faces)
+        return TriSurface(points[used, :3], remap[faces])
+    return TriSurface(points[:, :3], faces)
 
 
-#: extension -> (writer or None, reader)
-SURFACE_FORMATS: dict[str, tuple[Callable | None, Callable]] = {
-    ".stl": (_write_stl, _read_stl),
-    ".ply": (_write_meshio("ply"), _read_meshio),
-    ".vtk": (_write_meshio("vtk"), _read_meshio),
-    ".vtp": (None, _read_meshio),
-    ".obj": (_write_meshio("obj"), _read_meshio),
-}
+def _meshio_reader(fmt: str) -> Callable[[Path], TriSurface]:
+    # The format's own reader: meshio.read would guess by the extension, and on a file it
+    # cannot read it prints and exits the interpreter.
+    module = getattr(meshio, fmt)
+
+    def read(path: Path) -> TriSurface:
+        mesh = module.read(str(path))
+        return _triangles(path, mesh.points, [c.data for c in mesh.cells if c.type == "triangle"])
+
+    return read
 
 
-def _format_of(path: Path, writing: bool) -> tuple[Callable | None, Callable]:
-    ext = path.suffix.lower()
-    valid = sorted(e for e, (w, _) in SURFACE_FORMATS.items() if w is not None or not writing)
-    if ext not in SURFACE_FORMATS or (writing and SURFACE_FORMATS[ext][0] is None):
-        raise ExportError(f"{str(path)!r}: unknown surface format {ext or '(none)'!r}; valid: {valid}")
-    return SURFACE_FORMATS[ext]
+def _read_vtp(path: Path) -> TriSurface:
+    # meshio has no reader of XML PolyData; VTK's (through pyvista, imported on first use).
+    poly = pyvista().XMLPolyDataReader(str(path)).read()
+    tris = [f for f in poly.irregular_faces if len(f) == 3]
+    blocks = [np.array(tris, dtype=np.int64)] if tris else []
+    return _triangles(path, np.asarray(poly.points, dtype=np.float64), blocks)
 
 
-def write_surface(path: str | os.PathLike, surface: TriSurface) -> Path:
-    """Write a surface; the format follows the extension (.stl, .ply, .vtk, .obj).
+SURFACE_FORMATS.register("stl", [".stl"], _write_stl, _read_stl,
+                         description="binary STL (ASCII also read); vertices in order of first use")
+SURFACE_FORMATS.register("ply", [".ply"], _meshio_writer("ply"), _meshio_reader("ply"),
+                         description="binary PLY (meshio)")
+SURFACE_FORMATS.register("vtk", [".vtk"], _meshio_writer("vtk"), _meshio_reader("vtk"),
+                         description="legacy VTK, binary (meshio)")
+SURFACE_FORMATS.register("vtp", [".vtp"], None, _read_vtp,
+                         description="VTK XML PolyData, read only (VTK)")
+SURFACE_FORMATS.register("obj", [".obj"], _meshio_writer("obj"), _meshio_reader("obj"),
+                         description="Wavefront OBJ (meshio)")
 
-    The file is written to a temporary name in the same folder, then renamed.
+
+def write_surface(path: str | os.PathLike, surface: TriSurface, *, format: str | None = None) -> Path:
+    """Write a triangle surface; the format follows ``format`` or the extension.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file (``.stl``, ``.ply``, ``.vtk``, ``.obj``); missing folders are created. It
+        is written to a temporary name in the same folder, then renamed.
+    surface : TriSurface
+        ``points`` (n, 3) float, mm; ``faces`` (m, 3) int, 0-based.
+    format : str, optional
+        A writable name of :data:`SURFACE_FORMATS`; inferred from the extension if omitted.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    FormatError
+        Unknown or read-only format (the message lists the valid ones).
+    WriteError
+        If the file cannot be written.
+    ExportError
+        If ``surface`` is not a TriSurface.
     """
-    path = Path(path)
-    writer, _ = _format_of(path, writing=True)
-    with atomic_file(path) as tmp:
-        writer(tmp, surface)
-    return path
+    return SURFACE_FORMATS.write(path, surface, format)
 
 
-def read_surface(path: str | os.PathLike) -> TriSurface:
-    """Read a triangle surface (.stl, .ply, .vtk, .vtp, .obj)."""
-    path = Path(path)
-    _, reader = _format_of(path, writing=False)
-    if not path.is_file():
-        raise ExportError(f"path: no file at {str(path)!r}")
-    return reader(path)
+def read_surface(path: str | os.PathLike, *, format: str | None = None) -> TriSurface:
+    """Read a triangle surface (``.stl``, ``.ply``, ``.vtk``, ``.vtp``, ``.obj``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+    format : str, optional
+        A name of :data:`SURFACE_FORMATS`; inferred from the extension if omitted.
+
+    Returns
+    -------
+    TriSurface
+        ``points`` (n, 3) float64, mm; ``faces`` (m, 3) int64, 0-based. Points used by no
+        triangle are dropped, the order of the others kept.
+
+    Raises
+    ------
+    FormatError
+        Unknown format (the message lists the valid ones).
+    ReadError
+        If the file is missing, not of its format or holds no triangles.
+    """
+    return SURFACE_FORMATS.read(path, format)
