@@ -265,3 +265,51 @@ def test_spiral_sections_are_valid(turns, r0, ratio, rise, shape):
     assert np.allclose(np.linalg.det(frames), 1.0)
     # Section centroids are inside their own sections, at the wall distance of the profile.
     assert np.all(lumen.gap(lumen.centerline) < -0.15)
+
+
+# ----------------------------------------------------------------------------- query
+@pytest.mark.parametrize("smoothing", [0.0, 0.005])
+def test_query_is_gap_gradient_and_section_in_one_pass(cochlear_spiral, smoothing):
+    rng = np.random.default_rng(9)
+    cl = cochlear_spiral.centerline
+    pts = cl[rng.integers(0, len(cl), 120)] + rng.normal(0.0, 0.2, (120, 3))
+    pts = np.vstack([pts, cochlear_spiral.entrance - 1.5 * cochlear_spiral.entrance_direction])
+    n = cochlear_spiral.n_sections
+    for hint in (None, cochlear_spiral.locate(pts)):
+        gap, grad, section = cochlear_spiral.query(pts, hint=hint, smoothing_mm=smoothing)
+        g2, grad2 = cochlear_spiral.gap_and_gradient(pts, hint=hint, smoothing_mm=smoothing)
+        assert np.array_equal(gap, g2) and np.array_equal(grad, grad2)
+        assert np.array_equal(gap, cochlear_spiral.gap(pts, hint=hint, smoothing_mm=smoothing))
+        # The section coordinate is locate's, clamped to the swept part.
+        assert np.allclose(section, np.clip(cochlear_spiral.locate(pts, hint=hint), 0, n - 1),
+                           atol=1e-9)
+        assert section.min() >= 0.0 and section.max() <= n - 1
+        g3, none, s3 = cochlear_spiral.query(pts, hint=hint, smoothing_mm=smoothing,
+                                             gradient=False)
+        assert none is None
+        assert np.array_equal(g3, gap) and np.array_equal(s3, section)
+
+
+def test_query_warm_started_from_its_own_sections_gives_the_same_answer(cochlear_spiral):
+    rng = np.random.default_rng(10)
+    cl = cochlear_spiral.centerline
+    pts = cl[rng.integers(5, len(cl) - 5, 80)] + rng.normal(0.0, 0.1, (80, 3))
+    gap, grad, section = cochlear_spiral.query(pts)
+    warm = cochlear_spiral.query(pts + 1e-4, hint=section)
+    assert np.allclose(warm[0], gap, atol=2e-4)
+    assert np.allclose(warm[2], section, atol=0.05)
+
+
+def test_query_validates_its_arguments():
+    tube = SweptLumen.straight_tube(2.0, 0.5)
+    pts = np.zeros((3, 3))
+    bad = pts.copy()
+    bad[1, 2] = np.nan
+    with pytest.raises(ConfigError, match=re.escape("points: expected finite values")):
+        tube.query(bad)
+    with pytest.raises(ConfigError, match=re.escape("points: expected an array of shape")):
+        tube.query(np.zeros((3, 2)))
+    with pytest.raises(ConfigError, match=re.escape("hint: expected 3 finite")):
+        tube.query(pts, hint=np.zeros(4))
+    with pytest.raises(ConfigError, match=re.escape("smoothing_mm: expected a value >= 0")):
+        tube.query(pts, smoothing_mm=-0.1)

@@ -405,6 +405,26 @@ def test_bad_arguments_are_named(kwargs, msg):
         place_array(pts, cl, cs, traj, **kwargs)
 
 
+def test_bad_centreline_orientation_and_axis_are_named():
+    pts, _ = tube(n_rings=11)
+    cl, cs = straight_centreline()
+    traj, entry_s = circle_trajectory(4.0, phi_tip=3.0)
+    kw = {"entry_s": entry_s, "depth_mm": 5.0}
+    cases = [
+        ((cl, cs[::-1]), {}, "centreline_s: expected strictly increasing arc lengths"),
+        ((cl, cs - 1.0), {}, "centreline_s: expected arc lengths >= 0 from the tip, got -1.0"),
+        ((cl[:, [2, 1, 0]], cs), {"modiolar_axis": Z_AXIS},
+         "centreline: expected the reference array along +z with the contact side toward +x"),
+        ((cl, cs), {"orientation": np.inf}, "orientation: expected a finite angle (rad), got inf"),
+        # The round window is crossed at (4, 0, 0): an axis through it gives no direction.
+        ((cl, cs), {"modiolar_axis": (np.array([4.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))},
+         "modiolar_axis: the round-window crossing lies on the modiolar axis"),
+    ]
+    for (centreline, centreline_s), extra, msg in cases:
+        with pytest.raises(ConfigError, match=re.escape(msg)):
+            place_array(pts, centreline, centreline_s, traj, **kw, **extra)
+
+
 def test_orientation_along_the_trajectory_is_rejected():
     pts, _ = tube(n_rings=11)
     cl, cs = straight_centreline()
@@ -495,3 +515,16 @@ def test_contacts_out_in_a_short_duct_goes_as_deep_as_it_can():
     with pytest.raises(InsertionError, match=re.escape("contacts_out=1 (depth 16.75 mm) exceeds")):
         place_array(pts, cl, cs, traj, entry_s=entry_s, contacts_out=1, contact_s=CONTACTS,
                     modiolar_axis=Z_AXIS)
+
+
+def test_signed_distance_is_the_surface_signed_distance(sphere):
+    pts = fibonacci_sphere(500, 1.0) * np.linspace(0.2, 3.0, 500)[:, None]
+    flipped = TriSurface(points=sphere.points, faces=sphere.faces[:, ::-1])
+    for surface in (sphere, flipped):
+        assert np.array_equal(signed_distance(pts, surface), sphere.signed_distance(pts))
+    assert signed_distance(np.zeros((0, 3)), sphere).shape == (0,)
+    with pytest.raises(ConfigError, match=re.escape("closed_surface: expected a TriSurface")):
+        signed_distance(pts, sphere.points)
+    empty = TriSurface(points=sphere.points, faces=np.zeros((0, 3), dtype=np.int64))
+    with pytest.raises(ConfigError, match=re.escape("closed_surface: expected a closed surface")):
+        signed_distance(pts, empty)

@@ -15,6 +15,7 @@ from cimodel.insertion import (
     SweptLumen,
     simulate_insertion,
 )
+from cimodel.insertion.rod import _RodProblem, _SolveFailed
 
 #: Containment tolerance: no node centre closer to the wall than its radius, to 1 µm.
 CONTAIN_TOL = 1e-3
@@ -151,6 +152,37 @@ def test_tip_reaching_the_far_end_raises():
     cfg = InsertionConfig(rod=RodModel(length_mm=6.0, n_nodes=31), **FAST)
     with pytest.raises(InsertionError, match="the tip reached the far end of the lumen"):
         simulate_insertion(tube, cfg)
+
+
+def test_failed_steps_are_halved_until_they_converge(torus):
+    cfg = {"rod": SHORT_ROD, "friction": 0.3, "depth_step_mm": 1.5, "max_newton_iterations": 20}
+    res = simulate_insertion(torus, InsertionConfig(**cfg), depth_mm=3.0)
+    # The second 1.5 mm step needs more than 20 Newton iterations: it is taken in halves.
+    assert np.allclose(np.diff(res.depth_mm, prepend=0.0), [1.5, 0.75, 0.375, 0.375])
+    assert res.depth_mm[-1] == pytest.approx(3.0)
+    assert np.all(res.newton_iterations <= 20 * 2)  # two lagged solves per step
+    with pytest.raises(InsertionError, match=re.escape(
+            "insertion solver failed at depth 3.000 mm after 0 step halvings: no convergence "
+            "in 20 Newton iterations")):
+        simulate_insertion(torus, InsertionConfig(**cfg, max_step_halvings=0), depth_mm=3.0)
+
+
+def test_non_finite_nodes_fail_the_solve_instead_of_the_lumen_query(torus):
+    prob = _RodProblem(torus.with_guide(0.45), InsertionConfig(rod=SHORT_ROD))
+    x = prob.straight(0.5)
+    x[-1, 0] = np.nan
+    with pytest.raises(_SolveFailed, match="non-finite node positions"):
+        prob.contact(x, np.zeros(prob.n - 2), grad=True, hess=True)
+
+
+def test_a_depth_below_the_step_tolerance_returns_the_straight_array(torus):
+    res = simulate_insertion(torus, InsertionConfig(rod=SHORT_ROD), depth_mm=1e-13)
+    assert res.stopped_by == "depth"
+    assert res.depth_mm.shape == (0,) and res.force_N.shape == (0,)
+    assert res.tip_path.shape == (0, 3) and res.contact_nodes.shape == (0,)
+    # Tip first, at the entrance; the proximal end a rod length back along the guide axis.
+    assert np.allclose(res.trajectory[0], torus.entrance, atol=1e-12)
+    assert np.allclose(res.trajectory[-1], torus.entrance - 8.0 * torus.entrance_direction)
 
 
 def test_guide_too_narrow_is_rejected():

@@ -137,6 +137,76 @@ def _polygon_sdf(
     return sdf, sign[:, None] * g_unsigned, sign * du_unsigned
 
 
+def _checked_frames(frames: np.ndarray, origins: np.ndarray) -> np.ndarray:
+    """The section frames ``(n, 3, 3)``, checked against the origins ``(n, 3)`` (mm).
+
+    Raises :class:`ConfigError` unless the frames are finite, orthonormal and right-handed,
+    turn by less than 90 degrees between neighbouring sections, and every origin lies ahead
+    of the previous section plane.
+    """
+    n = len(origins)
+    frm = as_frames(frames, "frames", n=n)
+    if not np.all(np.isfinite(frm)):
+        raise ConfigError("frames: expected finite values, got NaN or infinity")
+    gram = np.einsum("nij,nkj->nik", frm, frm)
+    err = np.abs(gram - np.eye(3)).max(axis=(1, 2))
+    if err.max() > _FRAME_TOL:
+        i = int(np.argmax(err))
+        raise ConfigError(
+            f"frames: expected orthonormal rows (t, e1, e2), section {i} deviates by "
+            f"{err[i]:.3g}"
+        )
+    det = np.linalg.det(frm)
+    if np.any(det < 0):
+        i = int(np.argmax(det < 0))
+        raise ConfigError(
+            f"frames: expected right-handed frames (e1 x e2 = t), section {i} has "
+            f"determinant {det[i]:.3g}"
+        )
+    t = frm[:, 0]
+    for name, row in (("t", 0), ("e1", 1), ("e2", 2)):
+        dots = np.einsum("ij,ij->i", frm[:-1, row], frm[1:, row])
+        if np.any(dots <= 0):
+            i = int(np.argmax(dots <= 0))
+            raise ConfigError(
+                f"frames: expected {name} to turn by less than 90 degrees between "
+                f"neighbouring sections, sections {i} and {i + 1} have {name}.{name} = "
+                f"{dots[i]:.3g}"
+            )
+    adv = np.einsum("ij,ij->i", t[:-1], origins[1:] - origins[:-1])
+    if np.any(adv <= 0):
+        i = int(np.argmax(adv <= 0))
+        raise ConfigError(
+            f"origins: expected each origin ahead of the previous section plane, origin "
+            f"{i + 1} lies {adv[i]:.3g} mm along t of section {i}"
+        )
+    return frm
+
+
+def _checked_profiles(profiles: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The profiles ``(n, m, 2)`` (mm), checked, and their centroids ``(n, 2)`` (mm).
+
+    Raises :class:`ConfigError` unless there are ``n`` finite counter-clockwise polygons of
+    at least 3 vertices each.
+    """
+    prof = np.asarray(profiles, dtype=np.float64)
+    if prof.ndim != 3 or prof.shape[0] != n or prof.shape[2] != 2 or prof.shape[1] < 3:
+        raise ConfigError(
+            f"profiles: expected an array of shape ({n}, m, 2) with m >= 3, got shape "
+            f"{prof.shape}"
+        )
+    if not np.all(np.isfinite(prof)):
+        raise ConfigError("profiles: expected finite values, got NaN or infinity")
+    area, cen = _polygon_area_centroid(prof)
+    if np.any(area <= 0):
+        i = int(np.argmax(area <= 0))
+        raise ConfigError(
+            f"profiles: expected counter-clockwise polygons (area > 0), section {i} has "
+            f"signed area {area[i]:.3g} mm²"
+        )
+    return prof, cen
+
+
 @dataclass(frozen=True, repr=False, eq=False)
 class SweptLumen:
     """A tube swept by a sequence of planar sections, optionally led in by a straight guide.
@@ -208,56 +278,8 @@ class SweptLumen:
         n = len(org)
         if n < 2:
             raise ConfigError(f"origins: expected at least 2 sections, got {n}")
-        frm = as_frames(self.frames, "frames", n=n)
-        if not np.all(np.isfinite(frm)):
-            raise ConfigError("frames: expected finite values, got NaN or infinity")
-        gram = np.einsum("nij,nkj->nik", frm, frm)
-        err = np.abs(gram - np.eye(3)).max(axis=(1, 2))
-        if err.max() > _FRAME_TOL:
-            i = int(np.argmax(err))
-            raise ConfigError(
-                f"frames: expected orthonormal rows (t, e1, e2), section {i} deviates by "
-                f"{err[i]:.3g}"
-            )
-        det = np.linalg.det(frm)
-        if np.any(det < 0):
-            i = int(np.argmax(det < 0))
-            raise ConfigError(
-                f"frames: expected right-handed frames (e1 x e2 = t), section {i} has "
-                f"determinant {det[i]:.3g}"
-            )
-        t = frm[:, 0]
-        for name, row in (("t", 0), ("e1", 1), ("e2", 2)):
-            dots = np.einsum("ij,ij->i", frm[:-1, row], frm[1:, row])
-            if np.any(dots <= 0):
-                i = int(np.argmax(dots <= 0))
-                raise ConfigError(
-                    f"frames: expected {name} to turn by less than 90 degrees between "
-                    f"neighbouring sections, sections {i} and {i + 1} have {name}.{name} = "
-                    f"{dots[i]:.3g}"
-                )
-        adv = np.einsum("ij,ij->i", t[:-1], org[1:] - org[:-1])
-        if np.any(adv <= 0):
-            i = int(np.argmax(adv <= 0))
-            raise ConfigError(
-                f"origins: expected each origin ahead of the previous section plane, origin "
-                f"{i + 1} lies {adv[i]:.3g} mm along t of section {i}"
-            )
-        prof = np.asarray(self.profiles, dtype=np.float64)
-        if prof.ndim != 3 or prof.shape[0] != n or prof.shape[2] != 2 or prof.shape[1] < 3:
-            raise ConfigError(
-                f"profiles: expected an array of shape ({n}, m, 2) with m >= 3, got shape "
-                f"{prof.shape}"
-            )
-        if not np.all(np.isfinite(prof)):
-            raise ConfigError("profiles: expected finite values, got NaN or infinity")
-        area, cen = _polygon_area_centroid(prof)
-        if np.any(area <= 0):
-            i = int(np.argmax(area <= 0))
-            raise ConfigError(
-                f"profiles: expected counter-clockwise polygons (area > 0), section {i} has "
-                f"signed area {area[i]:.3g} mm²"
-            )
+        frm = _checked_frames(self.frames, org)
+        prof, cen = _checked_profiles(self.profiles, n)
         if self.guide_radius_mm is not None:
             object.__setattr__(
                 self, "guide_radius_mm", check_positive(self.guide_radius_mm,
@@ -268,6 +290,7 @@ class SweptLumen:
                                                    unit="mm")
         )
 
+        t = frm[:, 0]
         centerline = org + cen[:, :1] * frm[:, 1] + cen[:, 1:] * frm[:, 2]
         arc = arc_length(centerline)
         idx = np.arange(n, dtype=np.float64)
@@ -276,14 +299,11 @@ class SweptLumen:
             [frm[:, 1], frm[:, 2], arc[:, None],
              np.concatenate([prof, prof[:, :1]], axis=1).reshape(n, -1)], axis=1
         )
-        for arr in (org, frm, prof, centerline, arc, cen):
+        read_only = {"origins": org, "frames": frm, "profiles": prof, "_centroids2d": cen,
+                     "_centerline": centerline, "_arc": arc}
+        for name, arr in read_only.items():
             arr.setflags(write=False)
-        object.__setattr__(self, "origins", org)
-        object.__setattr__(self, "frames", frm)
-        object.__setattr__(self, "profiles", prof)
-        object.__setattr__(self, "_centroids2d", cen)
-        object.__setattr__(self, "_centerline", centerline)
-        object.__setattr__(self, "_arc", arc)
+            object.__setattr__(self, name, arr)
         object.__setattr__(self, "_coef_ot", _spline_coefficients(idx, ot))
         object.__setattr__(self, "_coef_rest", _spline_coefficients(idx, rest))
 
@@ -427,18 +447,58 @@ class SweptLumen:
         (k,) float
             The approximate signed distance described in the class notes (mm).
         """
-        pts = as_points(points, "points")
-        return self._query(pts, self._check_hint(hint, len(pts)),
-                           float(smoothing_mm), gradient=False)[0]
+        return self.query(points, hint=hint, smoothing_mm=smoothing_mm, gradient=False)[0]
 
     def gap_and_gradient(
         self, points: np.ndarray, *, hint: np.ndarray | None = None, smoothing_mm: float = 0.0
     ) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance ``(k,)`` (mm) and its exact gradient ``(k, 3)`` (see :meth:`gap`)."""
-        pts = as_points(points, "points")
-        g, grad, _ = self._query(pts, self._check_hint(hint, len(pts)),
-                                 float(smoothing_mm), gradient=True)
+        g, grad, _ = self.query(points, hint=hint, smoothing_mm=smoothing_mm, gradient=True)
         return g, grad
+
+    def query(
+        self,
+        points: np.ndarray,
+        *,
+        hint: np.ndarray | None = None,
+        smoothing_mm: float = 0.0,
+        gradient: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """Signed distance, its gradient and the section coordinates, in one pass.
+
+        What a solver that follows points along the lumen needs at every iteration: the
+        gap and its gradient for the energy, and the section coordinates as the warm start
+        (``hint``) of the next query of the same points.
+
+        Parameters
+        ----------
+        points : (k, 3) float
+            Query points (mm), finite.
+        hint : (k,) float, optional
+            Warm-start section coordinates (see :meth:`locate`).
+        smoothing_mm : float
+            Width (mm) of the smooth minimum over the profile edges (see :meth:`gap`).
+        gradient : bool
+            Whether to compute the gradient.
+
+        Returns
+        -------
+        gap : (k,) float
+            Signed distance to the wall (mm), positive outside (as :meth:`gap`).
+        gradient : (k, 3) float or None
+            Its exact gradient (as :meth:`gap_and_gradient`); ``None`` if not asked for.
+        section : (k,) float
+            Section coordinate of each point, clamped to ``[0, n − 1]`` (unlike
+            :meth:`locate`, which continues it beyond the ends).
+
+        Raises
+        ------
+        ConfigError
+            If the points or the hint are malformed or not finite, or ``smoothing_mm < 0``.
+        """
+        pts = as_points(points, "points")
+        return self._query(pts, self._check_hint(hint, len(pts)), float(smoothing_mm),
+                           gradient=gradient)
 
     # ------------------------------------------------------------------ internals
     def _check_hint(self, hint: np.ndarray | None, k: int) -> np.ndarray | None:

@@ -14,6 +14,7 @@ from types import MappingProxyType
 from typing import Any, Literal, Mapping
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .._version import __version__
 from ..anatomy.generator import Cochlea
@@ -21,7 +22,12 @@ from ..electrode import ElectrodeDesign, ElectrodeMesh, load_design, mesh_electr
 from ..errors import ConfigError, InsertionError
 from ..geometry.curves import arc_length
 from ..geometry.surface import TriSurface
-from .patient import clear_of_wall, from_section_coordinates, scala_tympani_lumen
+from .patient import (
+    SectionCoordinates,
+    clear_of_wall,
+    from_section_coordinates,
+    scala_tympani_lumen,
+)
 from .placement import (
     Placement,
     angular_insertion_depth,
@@ -115,8 +121,6 @@ class ImplantedArray:
         # otherwise it renumbers: map back by coordinates of the straight mesh.
         if len(outer.points) == len(self.mesh.points):
             return np.arange(len(self.mesh.points))
-        from scipy.spatial import cKDTree
-
         d, idx = cKDTree(self.mesh.points).query(outer.points)
         if d.max() > 1e-9:
             raise InsertionError("could not map the outer surface onto the array mesh")
@@ -183,8 +187,6 @@ def patient_trajectory(
             ext = _extension(lumen, u[0], local[0], radius[0], missing)
             if len(ext):
                 k = len(ext)
-                from .patient import SectionCoordinates
-
                 ext_coords = SectionCoordinates(u=ext, local=np.repeat(local[:1], k, axis=0),
                                                 axial_mm=np.zeros(k))
                 pts = np.concatenate([from_section_coordinates(lumen, ext_coords), pts])

@@ -346,67 +346,18 @@ def place_array(
     logged when that leaves contacts outside.
     """
     pts = as_points(points, "points")
-    cl = as_curve(centreline, "centreline")
-    cs = _as_stations(centreline_s, "centreline_s", n=len(cl))
-    if np.any(np.diff(cs) <= 0):
-        raise ConfigError("centreline_s: expected strictly increasing arc lengths")
-    if cs[0] < 0:
-        raise ConfigError(
-            f"centreline_s: expected arc lengths >= 0 from the tip, got {float(cs[0])!r} first"
-        )
-    traj = _drop_repeated(as_points(trajectory, "trajectory"))
-    traj = as_curve(traj, "trajectory")
-    traj_s = arc_length(traj)
-    e_s = check_positive(entry_s, "entry_s", unit="mm")
-    if e_s > traj_s[-1] + _DEPTH_TOL_MM:
-        raise ConfigError(
-            f"entry_s: expected a value in (0, {traj_s[-1]:.6g}] mm (the trajectory length), "
-            f"got {e_s!r}"
-        )
-    if contact_s is None:
-        cts = np.zeros(0)
-    else:
-        cts = _as_stations(contact_s, "contact_s")
-        if cts.size and (cts.min() < 0 or cts.max() > cs[-1]):
-            raise ConfigError(
-                f"contact_s: expected values in [0, {cs[-1]:.6g}] mm (on the array), "
-                f"got the range [{cts.min():.6g}, {cts.max():.6g}]"
-            )
-    if contacts_out is not None and cts.size == 0:
-        raise ConfigError(
-            f"contact_s: required with contacts_out={contacts_out!r}, got no contacts"
-        )
+    cl, cs = _checked_centreline(centreline, centreline_s)
+    traj, traj_s, e_s = _checked_trajectory(trajectory, entry_s)
+    cts = _checked_contacts(contact_s, cs, contacts_out)
     axis = None if modiolar_axis is None else as_axis(modiolar_axis, "modiolar_axis")
-    direction = None
-    angle = 0.0
-    if orientation is not None:
-        o = np.asarray(orientation, dtype=np.float64)
-        if o.shape == ():
-            angle = float(o)
-            if not np.isfinite(angle):
-                raise ConfigError(f"orientation: expected a finite angle (rad), got {angle!r}")
-        elif o.shape == (3,) and np.all(np.isfinite(o)) and np.linalg.norm(o) > 0:
-            direction = o
-        else:
-            raise ConfigError(
-                "orientation: expected a non-zero direction of shape (3,) or an angle (rad), "
-                f"got {show_value(orientation)}"
-            )
+    direction, angle = _checked_orientation(orientation)
 
     depth = _choose_depth(depth_mm, contacts_out, cts, e_s, float(cs[-1]))
     tip_s = max(e_s - depth, 0.0)  # >= 0 up to the rounding tolerance of the check
 
     # The trajectory, continued straight along its last segment if the array reaches past
     # its end (the part outside the round window stays on the insertion line).
-    needed = tip_s + cs[-1]
-    path, path_s = traj, traj_s
-    if needed > traj_s[-1] - _DEPTH_TOL_MM:
-        u = traj[-1] - traj[-2]
-        u /= np.linalg.norm(u)
-        extra = needed - traj_s[-1] + 1.0
-        path = np.vstack([traj, traj[-1] + extra * u])
-        path_s = np.append(traj_s, traj_s[-1] + extra)
-        logger.info("trajectory: continued straight by %.3f mm beyond its end", extra)
+    path, path_s = _extended_path(traj, traj_s, tip_s + cs[-1])
 
     # Parallel-transport frames along the trajectory (eq. 2-3), then rolled about the
     # tangent so that the contact side faces the requested direction at the round window.
@@ -414,55 +365,19 @@ def place_array(
     f_entry = interpolate_frames(frames_path, path_s, [e_s])[0]
     p_entry = resample_at(path, e_s)
     if direction is None and axis is not None:
-        a0, ad = axis
-        w = p_entry - a0
-        direction = (a0 + np.dot(w, ad) * ad) - p_entry  # toward the foot on the axis
-        if np.linalg.norm(direction) <= 1e-9:
-            raise ConfigError(
-                "modiolar_axis: the round-window crossing lies on the modiolar axis, so the "
-                "direction toward it is undefined; give orientation as a direction"
-            )
-    if direction is not None:
-        d_perp = direction - np.dot(direction, f_entry[0]) * f_entry[0]
-        if np.linalg.norm(d_perp) <= 1e-8 * np.linalg.norm(direction):
-            raise ConfigError(
-                "orientation: expected a direction not parallel to the trajectory at the "
-                f"round window (tangent {np.round(f_entry[0], 6).tolist()}), "
-                f"got {np.round(direction, 6).tolist()}"
-            )
-        roll = np.arctan2(np.dot(d_perp, f_entry[2]), np.dot(d_perp, f_entry[1])) + angle
-    else:
-        roll = angle
-        logger.warning(
-            "place_array: no orientation and no modiolar_axis given; the contact side "
-            "faces an arbitrary (but reproducible) direction"
-        )
+        direction = _toward_axis(p_entry, axis)
+    roll = _entry_roll(f_entry, direction, angle)
     frames_path = roll_frames(frames_path, roll)
 
     # The reference array's own frame: E1 = +x at the tip (the contact side).
     ex = np.array([1.0, 0.0, 0.0])
     frames_ref = _reference_frames(cl, ex)
-
-    # Eq. 4: nearest centreline point of each vertex and the offset from it, in the
-    # reference frame at that station (components along T, E1, E2).
-    nn = nearest_on_polyline(cl, pts, s=cs)
-    v = pts - nn.points
-    local = np.einsum("nij,nj->ni", interpolate_frames(frames_ref, cs, nn.s), v)
-
-    # Eq. 5: the same components in the trajectory frame at the same arc length.
-    sigma = np.clip(tip_s + nn.s, path_s[0], path_s[-1])
-    f_q = interpolate_frames(frames_path, path_s, sigma)
-    placed = resample_at(path, sigma) + np.einsum("ni,nij->nj", local, f_q)
+    placed = _map_vertices(pts, cl, cs, frames_ref, path, path_s, frames_path, tip_s)
 
     sig_k = tip_s + cs
     frames_k = interpolate_frames(frames_path, path_s, sig_k)
     cent_k = resample_at(path, sig_k)
-    if cts.size:
-        contact_pos = resample_at(path, tip_s + cts)
-        inside = cts < depth
-    else:
-        contact_pos = np.zeros((0, 3))
-        inside = np.zeros(0, dtype=bool)
+    contact_pos, inside = _placed_contacts(path, tip_s, cts, depth)
     if cts.size and contacts_out is None and not inside.all():
         logger.warning(
             "place_array: %d of %d contacts are outside the round window at depth %.3f mm",
@@ -492,6 +407,156 @@ def place_array(
         contact_positions=contact_pos,
         contacts_inside=inside,
     )
+
+
+def _checked_centreline(centreline: np.ndarray, centreline_s: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """The reference centreline ``(k, 3)`` (mm) and its arc lengths ``(k,)`` (mm), checked."""
+    cl = as_curve(centreline, "centreline")
+    cs = _as_stations(centreline_s, "centreline_s", n=len(cl))
+    if np.any(np.diff(cs) <= 0):
+        raise ConfigError("centreline_s: expected strictly increasing arc lengths")
+    if cs[0] < 0:
+        raise ConfigError(
+            f"centreline_s: expected arc lengths >= 0 from the tip, got {float(cs[0])!r} first"
+        )
+    return cl, cs
+
+
+def _checked_trajectory(trajectory: np.ndarray, entry_s: float
+                        ) -> tuple[np.ndarray, np.ndarray, float]:
+    """The trajectory ``(j, 3)`` (mm, repeated points dropped), its arc length ``(j,)`` (mm)
+    and the checked ``entry_s`` (mm)."""
+    traj = _drop_repeated(as_points(trajectory, "trajectory"))
+    traj = as_curve(traj, "trajectory")
+    traj_s = arc_length(traj)
+    e_s = check_positive(entry_s, "entry_s", unit="mm")
+    if e_s > traj_s[-1] + _DEPTH_TOL_MM:
+        raise ConfigError(
+            f"entry_s: expected a value in (0, {traj_s[-1]:.6g}] mm (the trajectory length), "
+            f"got {e_s!r}"
+        )
+    return traj, traj_s, e_s
+
+
+def _checked_contacts(contact_s: np.ndarray | None, cs: np.ndarray,
+                      contacts_out: int | None) -> np.ndarray:
+    """Contact stations ``(c,)`` (mm) on the array of arc lengths ``cs``; empty if none."""
+    if contact_s is None:
+        cts = np.zeros(0)
+    else:
+        cts = _as_stations(contact_s, "contact_s")
+        if cts.size and (cts.min() < 0 or cts.max() > cs[-1]):
+            raise ConfigError(
+                f"contact_s: expected values in [0, {cs[-1]:.6g}] mm (on the array), "
+                f"got the range [{cts.min():.6g}, {cts.max():.6g}]"
+            )
+    if contacts_out is not None and cts.size == 0:
+        raise ConfigError(
+            f"contact_s: required with contacts_out={contacts_out!r}, got no contacts"
+        )
+    return cts
+
+
+def _checked_orientation(orientation: np.ndarray | float | None
+                         ) -> tuple[np.ndarray | None, float]:
+    """``orientation`` as a direction ``(3,)`` (or None) and an extra roll angle (rad)."""
+    direction = None
+    angle = 0.0
+    if orientation is not None:
+        o = np.asarray(orientation, dtype=np.float64)
+        if o.shape == ():
+            angle = float(o)
+            if not np.isfinite(angle):
+                raise ConfigError(f"orientation: expected a finite angle (rad), got {angle!r}")
+        elif o.shape == (3,) and np.all(np.isfinite(o)) and np.linalg.norm(o) > 0:
+            direction = o
+        else:
+            raise ConfigError(
+                "orientation: expected a non-zero direction of shape (3,) or an angle (rad), "
+                f"got {show_value(orientation)}"
+            )
+    return direction, angle
+
+
+def _extended_path(traj: np.ndarray, traj_s: np.ndarray, needed: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The trajectory ``(j', 3)`` and its arc length ``(j',)`` (mm), continued straight
+    along the last segment (1 mm beyond) if it is shorter than ``needed`` (mm)."""
+    if needed <= traj_s[-1] - _DEPTH_TOL_MM:
+        return traj, traj_s
+    u = traj[-1] - traj[-2]
+    u /= np.linalg.norm(u)
+    extra = needed - traj_s[-1] + 1.0
+    logger.info("trajectory: continued straight by %.3f mm beyond its end", extra)
+    return np.vstack([traj, traj[-1] + extra * u]), np.append(traj_s, traj_s[-1] + extra)
+
+
+def _toward_axis(p_entry: np.ndarray, axis: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Direction ``(3,)`` from the round-window crossing ``(3,)`` (mm) to the modiolar axis
+    (point and unit direction, mm): toward the foot of the perpendicular."""
+    a0, ad = axis
+    w = p_entry - a0
+    direction = (a0 + np.dot(w, ad) * ad) - p_entry
+    if np.linalg.norm(direction) <= 1e-9:
+        raise ConfigError(
+            "modiolar_axis: the round-window crossing lies on the modiolar axis, so the "
+            "direction toward it is undefined; give orientation as a direction"
+        )
+    return direction
+
+
+def _entry_roll(f_entry: np.ndarray, direction: np.ndarray | None, angle: float) -> float:
+    """Roll (rad) about the tangent turning ``E_a`` of the entry frame ``(3, 3)`` toward
+    ``direction`` ``(3,)``, plus ``angle`` (rad); just ``angle`` without a direction."""
+    if direction is None:
+        logger.warning(
+            "place_array: no orientation and no modiolar_axis given; the contact side "
+            "faces an arbitrary (but reproducible) direction"
+        )
+        return angle
+    d_perp = direction - np.dot(direction, f_entry[0]) * f_entry[0]
+    if np.linalg.norm(d_perp) <= 1e-8 * np.linalg.norm(direction):
+        raise ConfigError(
+            "orientation: expected a direction not parallel to the trajectory at the "
+            f"round window (tangent {np.round(f_entry[0], 6).tolist()}), "
+            f"got {np.round(direction, 6).tolist()}"
+        )
+    return np.arctan2(np.dot(d_perp, f_entry[2]), np.dot(d_perp, f_entry[1])) + angle
+
+
+def _map_vertices(
+    pts: np.ndarray,
+    cl: np.ndarray,
+    cs: np.ndarray,
+    frames_ref: np.ndarray,
+    path: np.ndarray,
+    path_s: np.ndarray,
+    frames_path: np.ndarray,
+    tip_s: float,
+) -> np.ndarray:
+    """Eq. 4-5: the vertices ``(n, 3)`` (mm) carried from the reference centreline
+    ``cl (k, 3)``, ``cs (k,)`` with frames ``(k, 3, 3)`` onto the path ``(j, 3)``,
+    ``path_s (j,)`` with frames ``(j, 3, 3)``, the tip at path arc length ``tip_s`` (mm)."""
+    # Eq. 4: nearest centreline point of each vertex and the offset from it, in the
+    # reference frame at that station (components along T, E1, E2).
+    nn = nearest_on_polyline(cl, pts, s=cs)
+    v = pts - nn.points
+    local = np.einsum("nij,nj->ni", interpolate_frames(frames_ref, cs, nn.s), v)
+
+    # Eq. 5: the same components in the trajectory frame at the same arc length.
+    sigma = np.clip(tip_s + nn.s, path_s[0], path_s[-1])
+    f_q = interpolate_frames(frames_path, path_s, sigma)
+    return resample_at(path, sigma) + np.einsum("ni,nij->nj", local, f_q)
+
+
+def _placed_contacts(path: np.ndarray, tip_s: float, cts: np.ndarray, depth: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Positions ``(c, 3)`` (mm) on the path of the contacts at ``cts`` ``(c,)`` (mm from
+    the tip, which is at path arc length ``tip_s``), and whether each is inside ``(c,)``."""
+    if cts.size:
+        return resample_at(path, tip_s + cts), cts < depth
+    return np.zeros((0, 3)), np.zeros(0, dtype=bool)
 
 
 def _reference_frames(cl: np.ndarray, ex: np.ndarray) -> np.ndarray:
@@ -702,7 +767,8 @@ def signed_distance(points: np.ndarray, closed_surface: TriSurface) -> np.ndarra
 
     Notes
     -----
-    Uses VTK's ``vtkImplicitPolyDataDistance``, which is negative inside a surface with
+    :meth:`TriSurface.signed_distance <cimodel.geometry.surface.TriSurface.signed_distance>`
+    (VTK's ``vtkImplicitPolyDataDistance``), which is negative inside a surface with
     outward normals; the inside test relies on the normal at the closest point, so it is
     only meaningful for a closed, consistently oriented surface.
     """
@@ -715,34 +781,7 @@ def signed_distance(points: np.ndarray, closed_surface: TriSurface) -> np.ndarra
         return np.zeros(0)
     if len(closed_surface.faces) == 0:
         raise ConfigError("closed_surface: expected a closed surface, got no faces")
-    from vtkmodules.util.numpy_support import (
-        numpy_to_vtk,
-        numpy_to_vtkIdTypeArray,
-        vtk_to_numpy,
-    )
-    from vtkmodules.vtkCommonCore import vtkDoubleArray, vtkPoints
-    from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
-    from vtkmodules.vtkFiltersCore import vtkImplicitPolyDataDistance
-
-    faces = closed_surface.faces
-    if closed_surface.volume < 0:
-        faces = faces[:, ::-1]
-    vpts = vtkPoints()
-    vpts.SetData(numpy_to_vtk(np.ascontiguousarray(closed_surface.points), deep=True))
-    cells = vtkCellArray()
-    offsets = np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64)
-    cells.SetData(
-        numpy_to_vtkIdTypeArray(offsets, deep=True),
-        numpy_to_vtkIdTypeArray(np.ascontiguousarray(faces, dtype=np.int64).ravel(), deep=True),
-    )
-    poly = vtkPolyData()
-    poly.SetPoints(vpts)
-    poly.SetPolys(cells)
-    implicit = vtkImplicitPolyDataDistance()
-    implicit.SetInput(poly)
-    out = vtkDoubleArray()
-    implicit.FunctionValue(numpy_to_vtk(np.ascontiguousarray(pts), deep=True), out)
-    return vtk_to_numpy(out).astype(np.float64, copy=True)
+    return closed_surface.signed_distance(pts)
 
 
 def max_penetration(points: np.ndarray, closed_surface: TriSurface) -> float:

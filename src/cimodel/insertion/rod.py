@@ -491,7 +491,10 @@ class _RodProblem:
         """Contact energy of the free nodes, gradient, diagonal Hessian blocks, state."""
         xf = x[2:]
         rf = self.radius[2:]
-        sdf, sgrad, u = self.lumen._query(xf, hint, self.smooth, gradient=grad)
+        if not np.all(np.isfinite(xf)):  # the lumen refuses them: retry a smaller step
+            raise _SolveFailed("non-finite node positions")
+        sdf, sgrad, u = self.lumen.query(xf, hint=hint, smoothing_mm=self.smooth,
+                                         gradient=grad)
         gap = sdf + rf
         phi, f, df = self.penalty(gap)
         energy = float(phi.sum())
@@ -506,8 +509,8 @@ class _RodProblem:
         if act.size:
             xa = xf[act]
             pert = (xa[None, :, :] + _FD_STEP * np.eye(3)[:, None, :]).reshape(-1, 3)
-            _, pgrad, _ = self.lumen._query(pert, np.tile(u[act], 3), self.smooth,
-                                            gradient=True)
+            _, pgrad, _ = self.lumen.query(pert, hint=np.tile(u[act], 3),
+                                           smoothing_mm=self.smooth, gradient=True)
             hg = (pgrad.reshape(3, act.size, 3) - sgrad[act][None]) / _FD_STEP
             hg = np.transpose(hg, (1, 2, 0))  # [node, i, j] = d(grad_i)/dx_j
             hg = 0.5 * (hg + hg.transpose(0, 2, 1))
@@ -677,6 +680,152 @@ def simulate_insertion(
     The lumen is rigid and gravity is ignored; with the default contact stiffness the
     forces scale linearly with E.
     """
+    lumen, cfg, target = _checked_inputs(lumen, config, depth_mm)
+    prob = _RodProblem(lumen, cfg)
+    t_start = time.perf_counter()
+    cpu_start = time.process_time()
+    rod = _initial_state(prob)
+    steps: list[_Step] = []
+    stopped: StopReason = "depth"
+    depth = 0.0
+    warned = False
+    logger.info("insertion: %d nodes, h = %.3f mm, target depth %.2f mm, E = %g MPa, "
+                "mu = %g", prob.n, prob.h, target, cfg.rod.youngs_modulus_mpa, cfg.friction)
+    while depth < target - 1e-12:
+        t0 = time.perf_counter()
+        rod, increment, iterations = _advance_with_halving(
+            prob, rod, depth, min(cfg.depth_step_mm, target - depth)
+        )
+        depth += increment
+        step = _measure_step(prob, rod, depth, iterations, t0)
+        steps.append(step)
+        logger.debug("depth %.3f mm: F = %.4g N, max gap %.4f mm, %d Newton iterations",
+                     depth, step.force, step.max_gap, iterations)
+        if step.max_gap > 0.0 and not warned:
+            warned = True
+            logger.warning(
+                "insertion: a node surface overlaps the wall by %.2g mm at depth %.2f mm "
+                "(contact force per node above kc*delta/4 = %.3g N); raise "
+                "contact_stiffness_n_per_mm to tighten", step.max_gap, depth,
+                prob.kc * prob.delta / 4.0,
+            )
+        if cfg.force_limit_n is not None and step.force > cfg.force_limit_n:
+            stopped = "force_limit"
+            break
+
+    contacts = _final_contacts(prob, rod)
+    wall_time = time.perf_counter() - t_start
+    logger.info("insertion finished at %.2f mm (%s): F = %.4g N, %d steps, %.2f s",
+                depth, stopped, steps[-1].force if steps else 0.0, len(steps), wall_time)
+    return InsertionResult(
+        trajectory=rod.x[::-1].copy(),
+        trajectory_s=prob.s_tip[::-1].copy(),
+        radius_mm=prob.radius[::-1].copy(),
+        depth_mm=np.asarray([s.depth for s in steps]),
+        force_N=np.asarray([s.force for s in steps]),
+        tip_path=np.asarray([s.tip for s in steps]).reshape(-1, 3),
+        tip_arc_mm=np.asarray([s.tip_arc for s in steps]),
+        max_gap_mm=np.asarray([s.max_gap for s in steps]),
+        contact_nodes=contacts.nodes,
+        contact_points=contacts.points,
+        contact_forces_N=contacts.normal_forces,
+        friction_forces_N=contacts.friction_forces,
+        stopped_by=stopped,
+        newton_iterations=np.asarray([s.iterations for s in steps], dtype=np.int64),
+        step_time_s=np.asarray([s.time_s for s in steps]),
+        wall_time_s=wall_time,
+        cpu_time_s=time.process_time() - cpu_start,
+        guide_radius_mm=float(lumen.guide_radius_mm),
+        config=cfg,
+    )
+
+
+# ----------------------------------------------------------------- the insertion loop
+@dataclass(frozen=True, eq=False)
+class _RodState:
+    """The rod after a solve, and what the next solve lags from it.
+
+    Attributes
+    ----------
+    x : (n, 3) float64, mm
+        Nodes, in the internal numbering (node 0 clamped, node ``n − 1`` the tip).
+    hint : (n − 2,) float64
+        Section coordinates of the free nodes (the warm start of the next lumen query).
+    lam : (n,) float64, N
+        Normal force magnitudes lagged into the next friction dissipation.
+    nbar : (n, 3) float64
+        Unit wall normals lagged into the next friction dissipation.
+    contact : tuple
+        ``(gap (n − 2,), gradient (n − 2, 3), section (n − 2,), force (n − 2,))`` of the free
+        nodes at the end of the last solve (mm, 1, 1, N).
+    friction_ctx : dict
+        ``xprev``, ``lam``, ``nbar`` (and ``hint``) the last solve's friction was lagged
+        from: the friction forces at ``x`` are those of this context.
+    """
+
+    x: np.ndarray
+    hint: np.ndarray
+    lam: np.ndarray
+    nbar: np.ndarray
+    contact: tuple
+    friction_ctx: dict
+
+
+@dataclass(frozen=True, eq=False)
+class _Step:
+    """What one depth increment is recorded with (one entry of the result's curves).
+
+    Attributes
+    ----------
+    depth : float, mm
+        Insertion depth after the increment.
+    force : float, N
+        Insertion force at the clamp.
+    tip : (3,) float64, mm
+        Tip position.
+    tip_arc : float, mm
+        Centreline arc length of the lumen at the tip's section.
+    max_gap : float, mm
+        Largest ``gap + radius`` over the free nodes.
+    iterations : int
+        Newton iterations of the increment.
+    time_s : float, s
+        Wall-clock time of the increment.
+    """
+
+    depth: float
+    force: float
+    tip: np.ndarray
+    tip_arc: float
+    max_gap: float
+    iterations: int
+    time_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class _Contacts:
+    """The contacts at the end of the insertion, tip-first (see :class:`InsertionResult`).
+
+    Attributes
+    ----------
+    nodes : (c,) int64
+        Tip-first indices of the nodes in contact, increasing.
+    points : (c, 3) float64, mm
+        Wall points closest to them.
+    normal_forces, friction_forces : (c, 3) float64, N
+        Normal and friction force of the wall on each of them.
+    """
+
+    nodes: np.ndarray
+    points: np.ndarray
+    normal_forces: np.ndarray
+    friction_forces: np.ndarray
+
+
+def _checked_inputs(
+    lumen: SweptLumen, config: InsertionConfig | None, depth_mm: float | None
+) -> tuple[SweptLumen, InsertionConfig, float]:
+    """The lumen (with a guide attached if it had none), the configuration, the depth (mm)."""
     cfg = InsertionConfig() if config is None else config
     if not isinstance(lumen, SweptLumen):
         raise ConfigError(f"lumen: expected a SweptLumen, got {type(lumen).__name__}")
@@ -697,11 +846,12 @@ def simulate_insertion(
             f"activation distance ({r_max + cfg.activation_distance_mm:g} mm), got "
             f"{lumen.guide_radius_mm:g}"
         )
+    return lumen, cfg, target
 
-    prob = _RodProblem(lumen, cfg)
+
+def _initial_state(prob: _RodProblem) -> _RodState:
+    """The straight array at depth 0, checked to fit the guide, with nothing lagged yet."""
     n = prob.n
-    t_start = time.perf_counter()
-    cpu_start = time.process_time()
     x = prob.straight(0.0)
     hint = np.zeros(n - 2)
     lam = np.zeros(n)
@@ -714,117 +864,46 @@ def simulate_insertion(
             "the straight array does not fit the insertion guide at depth 0 "
             f"(max gap + radius {float(state[0].max()):.3g} mm)"
         )
-    hint = state[2]
-    depths, forces, tips, tip_arcs, gaps, iters, times = [], [], [], [], [], [], []
-    stopped: StopReason = "depth"
-    depth = 0.0
-    fctx = {"xprev": x, "lam": lam, "nbar": nbar}
-    warned = False
-    n_sec = lumen.n_sections
-    logger.info("insertion: %d nodes, h = %.3f mm, target depth %.2f mm, E = %g MPa, "
-                "mu = %g", n, prob.h, target, rod.youngs_modulus_mpa, cfg.friction)
-    while depth < target - 1e-12:
-        t0 = time.perf_counter()
-        increment = min(cfg.depth_step_mm, target - depth)
-        total_iters = 0
-        for attempt in range(cfg.max_step_halvings + 1):
-            try:
-                x_new, hint_new, lam_new, nbar_new, state, fctx, its = _advance(
-                    prob, x, hint, lam, nbar, depth, increment, cfg.lag_iterations
-                )
-                total_iters += its
-                break
-            except _SolveFailed as exc:
-                if attempt == cfg.max_step_halvings:
-                    raise InsertionError(
-                        f"insertion solver failed at depth {depth + increment:.3f} mm after "
-                        f"{attempt} step halvings: {exc}; try a smaller depth_step_mm or a "
-                        "larger activation_distance_mm"
-                    ) from None
-                logger.debug("step at depth %.3f mm failed (%s); halving", depth, exc)
-                increment *= 0.5
-        depth += increment
-        x, hint, lam, nbar = x_new, hint_new, lam_new, nbar_new
-        gap_exact = lumen._query(x[2:], hint, 0.0, gradient=False)[0] + prob.radius[2:]
-        force = prob.insertion_force(x)
-        tip_u = lumen.locate(x[-1:], hint=hint[-1:])[0]
-        if tip_u > n_sec - 1:
-            raise InsertionError(
-                f"the tip reached the far end of the lumen (centreline length "
-                f"{lumen.length_mm:.2f} mm) at insertion depth {depth:.2f} mm"
-            )
-        depths.append(depth)
-        forces.append(force)
-        tips.append(x[-1].copy())
-        tip_arcs.append(float(lumen.arc_length_at(np.array([tip_u]))[0]))
-        gaps.append(float(gap_exact.max()))
-        iters.append(total_iters)
-        times.append(time.perf_counter() - t0)
-        logger.debug("depth %.3f mm: F = %.4g N, max gap %.4f mm, %d Newton iterations",
-                     depth, force, gaps[-1], total_iters)
-        if gaps[-1] > 0.0 and not warned:
-            warned = True
-            logger.warning(
-                "insertion: a node surface overlaps the wall by %.2g mm at depth %.2f mm "
-                "(contact force per node above kc*delta/4 = %.3g N); raise "
-                "contact_stiffness_n_per_mm to tighten", gaps[-1], depth,
-                prob.kc * prob.delta / 4.0,
-            )
-        if cfg.force_limit_n is not None and force > cfg.force_limit_n:
-            stopped = "force_limit"
-            break
-
-    gap, sgrad, _, f = state
-    # Nodes touching the wall now, or carrying friction lagged from the last solve.
-    in_contact = np.nonzero((f > 0) | (fctx["lam"][2:] > 0))[0]
-    nodes = in_contact + 2
-    gn = sgrad[in_contact]
-    gnorm = np.linalg.norm(gn, axis=1, keepdims=True)
-    nhat = gn / np.where(gnorm > 0, gnorm, 1.0)
-    sdf = gap[in_contact] - prob.radius[nodes]
-    wall = x[nodes] - sdf[:, None] * nhat
-    normal_force = -f[in_contact, None] * gn
-    _, fgrad, _ = prob.friction(x, fctx["xprev"], fctx["lam"], fctx["nbar"], grad=True,
-                                hess=False)
-    fric = -fgrad[nodes]
-    order = n - 1 - nodes  # tip-first numbering
-    perm = np.argsort(order)
-    wall_time = time.perf_counter() - t_start
-    logger.info("insertion finished at %.2f mm (%s): F = %.4g N, %d steps, %.2f s",
-                depth, stopped, forces[-1] if forces else 0.0, len(depths), wall_time)
-    return InsertionResult(
-        trajectory=x[::-1].copy(),
-        trajectory_s=prob.s_tip[::-1].copy(),
-        radius_mm=prob.radius[::-1].copy(),
-        depth_mm=np.asarray(depths),
-        force_N=np.asarray(forces),
-        tip_path=np.asarray(tips).reshape(-1, 3),
-        tip_arc_mm=np.asarray(tip_arcs),
-        max_gap_mm=np.asarray(gaps),
-        contact_nodes=order[perm].astype(np.int64),
-        contact_points=wall[perm].reshape(-1, 3),
-        contact_forces_N=normal_force[perm].reshape(-1, 3),
-        friction_forces_N=fric[perm].reshape(-1, 3),
-        stopped_by=stopped,
-        newton_iterations=np.asarray(iters, dtype=np.int64),
-        step_time_s=np.asarray(times),
-        wall_time_s=wall_time,
-        cpu_time_s=time.process_time() - cpu_start,
-        guide_radius_mm=float(lumen.guide_radius_mm),
-        config=cfg,
-    )
+    return _RodState(x=x, hint=state[2], lam=lam, nbar=nbar, contact=state,
+                     friction_ctx={"xprev": x, "lam": lam, "nbar": nbar})
 
 
-def _advance(prob: _RodProblem, x: np.ndarray, hint: np.ndarray, lam: np.ndarray,
-             nbar: np.ndarray, depth: float, increment: float, lags: int):
+def _advance_with_halving(
+    prob: _RodProblem, rod: _RodState, depth: float, increment: float
+) -> tuple[_RodState, float, int]:
+    """One depth increment from ``depth`` (mm), halved while the solver fails.
+
+    Returns the new state, the increment that succeeded (mm) and its Newton iterations.
+    """
+    cfg = prob.cfg
+    attempt = 0
+    while True:
+        try:
+            new, iterations = _advance(prob, rod, depth, increment, cfg.lag_iterations)
+            return new, increment, iterations
+        except _SolveFailed as exc:
+            if attempt == cfg.max_step_halvings:
+                raise InsertionError(
+                    f"insertion solver failed at depth {depth + increment:.3f} mm after "
+                    f"{attempt} step halvings: {exc}; try a smaller depth_step_mm or a "
+                    "larger activation_distance_mm"
+                ) from None
+            logger.debug("step at depth %.3f mm failed (%s); halving", depth, exc)
+            increment *= 0.5
+            attempt += 1
+
+
+def _advance(prob: _RodProblem, rod: _RodState, depth: float, increment: float,
+             lags: int) -> tuple[_RodState, int]:
     """One depth increment: predictor, then ``lags`` solves with friction re-lagged.
 
-    Returns the new nodes, section hints, lagged normal forces and normals, the contact
-    state of the last solve, the friction context of the last solve and the Newton count.
+    Returns the new state (nodes, section hints, lagged normal forces and normals, the
+    contact state and the friction context of the last solve) and the Newton count.
     """
-    xprev = x
-    xn = x + increment * prob.tangents(x)
+    xprev = rod.x
+    xn = rod.x + increment * prob.tangents(rod.x)
     xn[0], xn[1] = prob.clamp(depth + increment)
+    hint, lam, nbar = rod.hint, rod.lam, rod.nbar
     its = 0
     state = None
     ctx = None
@@ -835,8 +914,63 @@ def _advance(prob: _RodProblem, x: np.ndarray, hint: np.ndarray, lam: np.ndarray
         _, sgrad, u, f = state
         lam = np.zeros(prob.n)
         lam[2:] = f
-        gn = np.linalg.norm(sgrad, axis=1, keepdims=True)
         nbar = np.zeros((prob.n, 3))
-        nbar[2:] = sgrad / np.where(gn > 0, gn, 1.0)
+        nbar[2:] = _unit_rows(sgrad)
         hint = u
-    return xn, hint, lam, nbar, state, ctx, its
+    return _RodState(x=xn, hint=hint, lam=lam, nbar=nbar, contact=state, friction_ctx=ctx), its
+
+
+def _measure_step(prob: _RodProblem, rod: _RodState, depth: float, iterations: int,
+                  t0: float) -> _Step:
+    """Force, tip and largest gap after an increment to ``depth`` (mm), started at ``t0``."""
+    lumen = prob.lumen
+    x, hint = rod.x, rod.hint
+    gap_exact = lumen.gap(x[2:], hint=hint) + prob.radius[2:]
+    force = prob.insertion_force(x)
+    tip_u = lumen.locate(x[-1:], hint=hint[-1:])[0]
+    if tip_u > lumen.n_sections - 1:
+        raise InsertionError(
+            f"the tip reached the far end of the lumen (centreline length "
+            f"{lumen.length_mm:.2f} mm) at insertion depth {depth:.2f} mm"
+        )
+    return _Step(
+        depth=depth,
+        force=force,
+        tip=x[-1].copy(),
+        tip_arc=float(lumen.arc_length_at(np.array([tip_u]))[0]),
+        max_gap=float(gap_exact.max()),
+        iterations=iterations,
+        time_s=time.perf_counter() - t0,
+    )
+
+
+def _final_contacts(prob: _RodProblem, rod: _RodState) -> _Contacts:
+    """Wall points, normal and friction forces of the nodes in contact, tip-first."""
+    gap, sgrad, _, f = rod.contact
+    fctx = rod.friction_ctx
+    x = rod.x
+    # Nodes touching the wall now, or carrying friction lagged from the last solve.
+    in_contact = np.nonzero((f > 0) | (fctx["lam"][2:] > 0))[0]
+    nodes = in_contact + 2
+    gn = sgrad[in_contact]
+    nhat = _unit_rows(gn)
+    sdf = gap[in_contact] - prob.radius[nodes]
+    wall = x[nodes] - sdf[:, None] * nhat
+    normal_force = -f[in_contact, None] * gn
+    _, fgrad, _ = prob.friction(x, fctx["xprev"], fctx["lam"], fctx["nbar"], grad=True,
+                                hess=False)
+    fric = -fgrad[nodes]
+    order = prob.n - 1 - nodes  # tip-first numbering
+    perm = np.argsort(order)
+    return _Contacts(
+        nodes=order[perm].astype(np.int64),
+        points=wall[perm].reshape(-1, 3),
+        normal_forces=normal_force[perm].reshape(-1, 3),
+        friction_forces=fric[perm].reshape(-1, 3),
+    )
+
+
+def _unit_rows(v: np.ndarray) -> np.ndarray:
+    """Rows of ``v`` ``(k, 3)`` scaled to unit length; zero rows stay zero."""
+    norm = np.linalg.norm(v, axis=1, keepdims=True)
+    return v / np.where(norm > 0, norm, 1.0)
