@@ -11,9 +11,10 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+import platform
 import time
-import tomllib
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -21,8 +22,30 @@ import numpy as np
 
 from ._files import staged_dir
 from ._json import dumps
+from ._toml import check_keys, read_toml
 from ._version import __version__
-from .errors import ConfigError, DuctTooNarrowError, QualityError, RoundWindowPlaneError
+from .anatomy import measure_cochlea
+from .anatomy.measures import cochlear_angles
+from .errors import (
+    CimodelError,
+    ConfigError,
+    DuctTooNarrowError,
+    QualityError,
+    RoundWindowPlaneError,
+)
+from .export import write, write_materials_json
+from .fibers import FiberConfig, build_fibers
+from .fibers.io import write_fibers_csv, write_fibers_vtp
+from .fit import load_fit
+from .geometry.surface import TriSurface
+from .insertion.pipeline import INSERTION_KEYS, insert_array
+from .io import write_surface
+from .materials import N_CHANNELS, Stimulation, load_material_table, material_table
+from .render.report import write_report, write_report_html
+from .ssm import default_model, default_model_path, load_shape_model
+from .volume.mesher import MeshingOptions, mesh_model
+from .volume.quality import QualityThresholds, quality_report
+from .volume.surfaces import ElectrodeSurface, ModelSurfaces, SoupOptions
 
 __all__ = ["GenerateConfig", "GenerateResult", "generate", "build_model", "FORMATS", "DEFAULTS_SOURCES"]
 
@@ -129,18 +152,27 @@ class GenerateConfig:
 
     @classmethod
     def from_toml(cls, path: str | os.PathLike, **overrides: Any) -> "GenerateConfig":
-        """Read a config TOML (top-level keys = the attributes); ``overrides`` win over the file."""
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"--config: no file at {str(p)!r}")
-        try:
-            data = tomllib.loads(p.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"--config: {p} is not valid TOML ({exc})") from exc
-        valid = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - valid)
-        if unknown:
-            raise ConfigError(f"--config: unknown keys {unknown}; valid keys are {sorted(valid)}")
+        """Read a config TOML (top-level keys = the attributes); ``overrides`` win over the file.
+
+        Parameters
+        ----------
+        path : path-like
+            The TOML file (``--config``).
+        **overrides
+            Attribute values that replace the file's (None values are ignored).
+
+        Returns
+        -------
+        GenerateConfig
+
+        Raises
+        ------
+        ConfigError
+            If the file is missing or not valid TOML, has a key that is not an attribute
+            (the message lists the valid ones), or a value is invalid.
+        """
+        data = read_toml(path, name="--config", what="config file")
+        check_keys(data, sorted(f.name for f in dataclasses.fields(cls)), where="--config")
         if "stimulation" in data and "active" in data["stimulation"]:
             data["stimulation"] = {**data["stimulation"],
                                    "active": {int(k): float(v) for k, v in data["stimulation"]["active"].items()}}
@@ -181,8 +213,6 @@ class GenerateResult:
 
 
 def _stimulation(spec: Mapping[str, Any], channels_present: Sequence[int]):
-    from .materials import Stimulation
-
     active = {int(k): float(v) for k, v in dict(spec.get("active", {1: 100e-6})).items()}
     missing = sorted(set(active) - set(channels_present))
     if missing:
@@ -195,8 +225,6 @@ def _stimulation(spec: Mapping[str, Any], channels_present: Sequence[int]):
 
 def _electrode_surface(implanted):
     """The placed array as the mesher's multi-body surface."""
-    from .volume.surfaces import ElectrodeSurface
-
     return ElectrodeSurface(points=implanted.placement.points, faces=implanted.mesh.faces,
                             face_bodies=implanted.mesh.face_bodies,
                             contact_channel=implanted.mesh.contact_channel)
@@ -225,9 +253,6 @@ _SOFTWARE = ("numpy", "scipy", "gmsh", "meshio")
 def _software() -> dict[str, str]:
     """Python's and the numerical libraries' versions: the same seed gives the same mesh bit
     for bit only with the same ones (gmsh above all)."""
-    import platform
-    from importlib import metadata
-
     out = {"python": platform.python_version()}
     for name in _SOFTWARE:
         try:
@@ -240,8 +265,6 @@ def _software() -> dict[str, str]:
 def _trajectory_measures(implanted, cochlea) -> tuple[float, float]:
     """Length (mm) and turns of the insertion trajectory inside the round window, as the
     paper's Results report them (20.84 ± 1.64 mm, 1.80 ± 0.08 turns over 25 shapes)."""
-    from .anatomy.measures import cochlear_angles
-
     s = np.asarray(implanted.trajectory_s)
     inside = np.asarray(implanted.trajectory)[s <= implanted.entry_s][::-1]  # window to tip
     ang = cochlear_angles(inside, modiolar_axis=cochlea.modiolar_axis,
@@ -249,30 +272,17 @@ def _trajectory_measures(implanted, cochlea) -> tuple[float, float]:
     return float(implanted.entry_s), float((ang[-1] - ang[0]) / 360.0)
 
 
-def build_model(config: GenerateConfig, progress: Callable[[str], None] | None = None) -> GenerateResult:
-    """Run every stage in memory (no files): patient, insertion, fibres, mesh, materials."""
-    from .anatomy import measure_cochlea
-    from .fibers import FiberConfig, build_fibers
-    from .geometry.surface import TriSurface
-    from .insertion.pipeline import INSERTION_KEYS, insert_array
-    from .materials import load_material_table, material_table
-    from .ssm import default_model, default_model_path, load_shape_model
-    from .volume.mesher import MeshingOptions, mesh_model
-    from .volume.quality import quality_report, tetrahedron_quality
-    from .volume.surfaces import ModelSurfaces, SoupOptions
+def _shape_model(config: GenerateConfig):
+    """The shape model and the patient's mode weights: from a fit, a seed, given or the mean.
 
-    say = progress or (lambda stage: None)
-    timing: dict[str, float] = {}
-    t_all = time.perf_counter()
-
-    say("shape model")
-    t = time.perf_counter()
+    Returns ``(model, model_path, weights, rejected, fit)``: ``rejected`` are the draws
+    refused before the seed's patient (``(weights, reason)`` pairs), ``fit`` is the loaded
+    fit or None.
+    """
     fit = None
     rejected: tuple = ()
     model_file = config.model
     if config.from_fit is not None:
-        from .fit import load_fit
-
         fit = load_fit(config.from_fit)
         if model_file is None and fit.model_path is not None:
             model_file = fit.model_path
@@ -292,30 +302,34 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
         rejected = drawn.rejected
     else:
         w = model.check_weights(config.weights or ())
-    cochlea = model.instance(w)
-    anatomy = measure_cochlea(cochlea)
-    timing["anatomy"] = time.perf_counter() - t
+    return model, model_path, w, rejected, fit
 
-    say("insertion")
-    t = time.perf_counter()
+
+def _insertion(cochlea, config: GenerateConfig, model, model_path):
+    """The inserted array (see :func:`_insert_with_margin`), with no more channels than the
+    volume model labels (:data:`cimodel.materials.N_CHANNELS`)."""
     implanted = _insert_with_margin(insert_array, cochlea, config, model, model_path)
-    if implanted.design.n_channels > 12:
+    if implanted.design.n_channels > N_CHANNELS:
         raise ConfigError(
             f"electrode: {implanted.design.name} has {implanted.design.n_channels} channels; the volume "
-            "model labels 12 (contact_1 … contact_12)"
+            f"model labels {N_CHANNELS} (contact_1 … contact_{N_CHANNELS})"
         )
-    timing["insertion"] = time.perf_counter() - t
+    return implanted
 
-    say("fibres")
-    t = time.perf_counter()
-    bundle = build_fibers(cochlea, FiberConfig(count=config.fibers, compartments=config.compartments)) \
-        if config.fibers > 0 else None
-    timing["fibers"] = time.perf_counter() - t
 
-    say("volume mesh")
-    t = time.perf_counter()
+#: Depth changes (mm, outwards) tried in turn when meshing fails in a way a slightly
+#: different array position cures.
+_DEPTH_SHIFTS_MM = (0.0, -0.03, -0.06, -0.09, -0.12)
+
+
+def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path):
+    """Mesh the implanted cochlea, moving the array out a little if meshing fails.
+
+    Returns ``(implanted, result, shift)``: the array as meshed (re-inserted if moved), the
+    mesher's result and the depth change (mm, 0 or negative).
+    """
     es = _electrode_surface(implanted)
-    options = MeshingOptions(soup=SoupOptions(box_margin=config.box_margin_mm), quality=tetrahedron_quality)
+    options = MeshingOptions(soup=SoupOptions(box_margin=config.box_margin_mm), thresholds=QualityThresholds())
     # The array leaves through the basal end of the duct; the mesher lets it through the
     # region named "round_window". The anatomical round window is the scala tympani half of
     # the basal cap; a thick array near the basilar partition can cross the cap just above
@@ -323,7 +337,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
     lumen = cochlea.lumen
     lumen_for_mesh = TriSurface(lumen.points, lumen.faces, {"round_window": lumen.regions["basal_cap"]})
     depth0 = implanted.measures["depth_mm"]
-    for shift in (0.0, -0.03, -0.06, -0.09, -0.12):
+    for shift in _DEPTH_SHIFTS_MM:
         if shift:
             # Move the array out by a few hundredths of a millimetre. A contact is 0.4 mm
             # long and its centre lies at least 0.3 mm inside the plane (placement's
@@ -342,24 +356,25 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
             # Two failures a slightly different array position cures: a mesh ring in the
             # round-window plane, and (rarely, about 1 case in 30) a few slivers the
             # optimisers cannot fix where the cut array meets the cap.
-            if shift == -0.12:
+            if shift == _DEPTH_SHIFTS_MM[-1]:
                 raise
             logger.info("meshing failed (%s); retrying with the array moved", exc)
-    mesh, report = result.mesh, result.report
-    timing["mesh"] = time.perf_counter() - t
+    return implanted, result, shift
 
-    say("materials")
-    t = time.perf_counter()
+
+def _materials(config: GenerateConfig, mesh):
+    """The material table and the stimulation of the model (checked against its contacts)."""
     if config.materials in ("mangado2018", "literature"):
         materials = material_table(config.materials)
     else:
         materials = load_material_table(config.materials)
     present = sorted(int(name.split("_")[1]) for name in mesh.label_names.values() if name.startswith("contact_"))
-    stimulation = _stimulation(config.stimulation, present)
-    q = quality_report(mesh)
-    timing["materials"] = time.perf_counter() - t
-    timing["total"] = time.perf_counter() - t_all
+    return materials, _stimulation(config.stimulation, present)
 
+
+def _label_summary(mesh, report) -> dict[str, dict[str, Any]]:
+    """Per label present in ``mesh``: id, tetrahedra, volume (mm³), the volume its surfaces
+    enclose (mm³) and the difference (%)."""
     labels = {}
     vols = mesh.volumes
     for lid, name in sorted(mesh.label_names.items()):
@@ -368,9 +383,16 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
             labels[name] = {"id": int(lid), "tetrahedra": int(sel.sum()), "volume_mm3": float(vols[sel].sum()),
                             "surface_volume_mm3": float(report.enclosed_volume.get(name, np.nan)),
                             "volume_error_pct": 100.0 * float(report.volume_error.get(name, np.nan))}
+    return labels
+
+
+def _summary(config: GenerateConfig, *, model, w, rejected, fit, anatomy, cochlea, implanted, shift,
+             bundle, mesh, report, quality, materials, stimulation, timing) -> dict[str, Any]:
+    """The content of ``summary.json`` (see :func:`generate`); ``quality`` is the mesh's
+    :func:`cimodel.volume.quality.quality_report`."""
     ins = implanted.measures
     traj_len, traj_turns = _trajectory_measures(implanted, cochlea)
-    summary = {
+    return {
         "version": __version__,
         "software": _software(),
         "synthetic": bool(model.metadata.get("synthetic", False)),
@@ -392,9 +414,9 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
         "mesh": {
             "nodes": int(len(mesh.points)),
             "tetrahedra": int(len(mesh.tets)),
-            "labels": labels,
-            "quality": {"measure": "Q_tet, eq. 6 of Mangado et al.", "mean": q.mean, "std": q.std,
-                        "min": q.min, "p01": q.p01},
+            "labels": _label_summary(mesh, report),
+            "quality": {"measure": "Q_tet, eq. 6 of Mangado et al.", "mean": quality.mean,
+                        "std": quality.std, "min": quality.min, "p01": quality.p01},
             "intersections": 0 if report.intersections is None else int(len(report.intersections.pairs)),
             "surface_triangles": int(report.n_surface_triangles),
         },
@@ -406,6 +428,63 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
             "note": "the model is in the shape model's frame; this pose maps it onto the fitted image"},
         "timing_s": timing,
     }
+
+
+def build_model(config: GenerateConfig, progress: Callable[[str], None] | None = None) -> GenerateResult:
+    """Run every stage in memory (no files): patient, insertion, fibres, mesh, materials.
+
+    Parameters
+    ----------
+    config : GenerateConfig
+        The settings.
+    progress : callable, optional
+        Called with the name of each stage as it starts (``"shape model"``, ``"insertion"``,
+        ``"fibres"``, ``"volume mesh"``, ``"materials"``).
+
+    Returns
+    -------
+    GenerateResult
+        Every stage's product and the summary (``timing_s`` in s per stage).
+    """
+    say = progress or (lambda stage: None)
+    timing: dict[str, float] = {}
+    t_all = time.perf_counter()
+
+    say("shape model")
+    t = time.perf_counter()
+    model, model_path, w, rejected, fit = _shape_model(config)
+    cochlea = model.instance(w)
+    anatomy = measure_cochlea(cochlea)
+    timing["anatomy"] = time.perf_counter() - t
+
+    say("insertion")
+    t = time.perf_counter()
+    implanted = _insertion(cochlea, config, model, model_path)
+    timing["insertion"] = time.perf_counter() - t
+
+    say("fibres")
+    t = time.perf_counter()
+    bundle = build_fibers(cochlea, FiberConfig(count=config.fibers, compartments=config.compartments)) \
+        if config.fibers > 0 else None
+    timing["fibers"] = time.perf_counter() - t
+
+    say("volume mesh")
+    t = time.perf_counter()
+    implanted, result, shift = _volume_mesh(cochlea, implanted, config, model, model_path)
+    mesh, report = result.mesh, result.report
+    timing["mesh"] = time.perf_counter() - t
+
+    say("materials")
+    t = time.perf_counter()
+    materials, stimulation = _materials(config, mesh)
+    quality = quality_report(mesh)
+    timing["materials"] = time.perf_counter() - t
+    timing["total"] = time.perf_counter() - t_all
+
+    summary = _summary(config, model=model, w=w, rejected=rejected, fit=fit, anatomy=anatomy,
+                       cochlea=cochlea, implanted=implanted, shift=shift, bundle=bundle, mesh=mesh,
+                       report=report, quality=quality, materials=materials, stimulation=stimulation,
+                       timing=timing)
     return GenerateResult(cochlea=cochlea, implanted=implanted, fibers=bundle, soup=result.soup, mesh=mesh,
                           mesh_report=report,
                           materials=materials, stimulation=stimulation, summary=summary)
@@ -414,10 +493,6 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
 def generate(config: GenerateConfig, out: str | os.PathLike, *, pictures: bool = True,
              progress: Callable[[str], None] | None = None) -> GenerateResult:
     """Build the model and write it to the folder ``out`` (see the module docstring)."""
-    from .export import write, write_materials_json
-    from .fibers.io import write_fibers_csv, write_fibers_vtp
-    from .io import write_surface
-
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"out: expected a folder, got the file {str(out)!r}")
@@ -440,16 +515,12 @@ def generate(config: GenerateConfig, out: str | os.PathLike, *, pictures: bool =
         summary["timing_s"] = {**summary["timing_s"], "export": time.perf_counter() - t}
         if pictures:
             say("report")
-            from .render.report import write_report
-
             t2 = time.perf_counter()
             write_report(tmp, res, summary)
             summary["timing_s"]["report"] = time.perf_counter() - t2
         summary["timing_s"]["total"] = sum(v for k, v in summary["timing_s"].items() if k != "total")
         (tmp / "summary.json").write_text(dumps(summary, indent=2) + "\n")
         if pictures:
-            from .render.report import write_report_html
-
             write_report_html(tmp, summary)
     return dataclasses.replace(res, summary=summary)
 
@@ -457,8 +528,6 @@ def generate(config: GenerateConfig, out: str | os.PathLike, *, pictures: bool =
 def summary_or_error(config: GenerateConfig) -> tuple[dict[str, Any] | None, str | None]:
     """Build a model in memory and return ``(summary, None)``, or ``(None, error)`` for a
     cimodel error (for runs over many patients in worker processes)."""
-    from .errors import CimodelError
-
     try:
         return dict(build_model(config).summary), None
     except CimodelError as exc:

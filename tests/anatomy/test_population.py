@@ -69,7 +69,7 @@ def test_every_sample_watertight_and_manifold(population):
     cochleae, _, same_faces, volumes = population
     assert same_faces.all()
     for s in (cochleae[0].lumen, cochleae[0].scala_tympani):
-        _, counts = s.edges_unique()
+        counts = s.edges_unique_counts
         assert np.all(counts == 2)  # every edge shared by exactly two faces
         assert trimesh_checks(s) == {"watertight": True, "winding": True, "volume": True}
     assert np.all(volumes > 0)

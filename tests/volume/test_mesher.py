@@ -17,6 +17,7 @@ pytest.importorskip("gmsh")
 pytest.importorskip("scipy")
 
 from cimodel.errors import ConfigError, IntersectionError, MeshingError  # noqa: E402
+from cimodel.geometry.quality import triangle_mean_ratio  # noqa: E402
 from cimodel.geometry.surface import TriSurface  # noqa: E402
 from cimodel.volume.mesh import LABEL_NAMES  # noqa: E402
 from cimodel.volume.mesher import (  # noqa: E402
@@ -26,6 +27,7 @@ from cimodel.volume.mesher import (  # noqa: E402
     mesh_model,
     mesh_soup,
 )
+from cimodel.volume.remesh import remesh_surface  # noqa: E402
 from cimodel.volume.surfaces import (  # noqa: E402
     BONE,
     COCHLEA,
@@ -35,8 +37,6 @@ from cimodel.volume.surfaces import (  # noqa: E402
     SoupOptions,
     build_surface_soup,
     find_intersections,
-    remesh_surface,
-    triangle_quality,
 )
 
 try:  # tests/volume may or may not be a package
@@ -61,7 +61,7 @@ def eq6_quality(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
     return 3.0**1.75 * vol / a2**0.75
 
 
-FAST = MeshingOptions(quality=eq6_quality)
+FAST = MeshingOptions(thresholds=QualityThresholds(measure="q_tet"))  # eq. 6, as the pipeline
 
 
 # --------------------------------------------------------------------------------------
@@ -174,7 +174,7 @@ def test_interfaces_conform(full_result):
 
 def test_report_is_complete(full_result):
     report = full_result.report
-    assert report.quality_measure == "eq6_quality"
+    assert report.quality_measure == "Q_tet (eq. 6)"
     assert report.intersections is not None and report.intersections.ok
     assert report.intersections.n_candidates > 1000
     for key in ("soup_cut", "soup_intersection_check", "generate", "total"):
@@ -198,9 +198,7 @@ def test_meshing_child_does_not_depend_on_the_bytecode_caches(full_case, tmp_pat
     import shutil
 
     import cimodel
-    from cimodel.volume.quality import tetrahedron_quality
-
-    opts = MeshingOptions(quality=tetrahedron_quality)  # cimodel's own: meshed in the child
+    opts = FAST
     first = mesh_model(full_case.surfaces, opts)
     copy = tmp_path / "site"
     shutil.copytree(Path(cimodel.__file__).parent, copy / "cimodel",
@@ -272,7 +270,7 @@ def test_soup_is_conforming_without_slivers(full_result):
     )
     assert counts.min() == 2 and counts.max() == 3
     assert int((counts == 3).sum()) == 12 * 2 * N_CARRIER + len(loop)
-    assert triangle_quality(soup.points, soup.faces).min() > 0.3
+    assert triangle_mean_ratio(soup.points, soup.faces).min() > 0.3
 
 
 def test_flex_contacts_share_channel_labels():
@@ -345,12 +343,12 @@ def test_remesh_surface_improves_a_poor_surface():
     pts, faces = _uv_sphere()  # fans of needles at the poles
     cap = np.flatnonzero(pts[faces].mean(axis=1)[:, 2] > 0.6)
     surf = TriSurface(pts, faces, {"round_window": cap})
-    assert triangle_quality(pts, faces).min() < 0.25
+    assert triangle_mean_ratio(pts, faces).min() < 0.25
     out = remesh_surface(surf, 0.1)
-    _, counts = out.edges_unique()
+    counts = out.edges_unique_counts
     assert np.all(counts == 2)
     assert out.volume == pytest.approx(surf.volume, rel=0.01)
-    assert triangle_quality(out.points, out.faces).min() > 0.4
+    assert triangle_mean_ratio(out.points, out.faces).min() > 0.4
     cap_area = TriSurface(pts, faces[cap]).area
     new_cap = TriSurface(out.points, out.faces[out.regions["round_window"]])
     assert new_cap.area == pytest.approx(cap_area, rel=0.02)
@@ -366,10 +364,14 @@ def test_electrode_surface_validation():
         ElectrodeSurface(pts, [[0, 1, 2]], [[1, 0, 0]])
     with pytest.raises(ConfigError, match="two different bodies per face"):
         ElectrodeSurface(pts, [[0, 1, 2]], [[1, 1]])
-    with pytest.raises(ConfigError, match=re.escape("expected channels in [1, 12]")):
-        ElectrodeSurface(pts, [[0, 1, 2]], [[2, 0]], contact_channel=[13])
-    with pytest.raises(ConfigError, match="needed for more than 12 contacts"):
-        ElectrodeSurface(pts, [[0, 1, 2]], [[14, 0]])
+    with pytest.raises(ConfigError, match=re.escape("expected channels >= 1, got [0, 0]")):
+        ElectrodeSurface(pts, [[0, 1, 2]], [[2, 0]], contact_channel=[0])
+    # the channels are the design's: 13 contacts get channels 1 ... 13 (labels 4 ... 16)
+    many = ElectrodeSurface(pts, [[0, 1, 2]], [[14, 0]])
+    np.testing.assert_array_equal(many.contact_channel, np.arange(1, 14))
+    from cimodel.volume.mesh import label_name, model_label_names
+
+    assert label_name(16) == "contact_13" == model_label_names(22)[16]
 
 
 def test_model_needs_a_round_window(full_case):

@@ -15,7 +15,7 @@ from hypothesis.extra.numpy import arrays
 
 from cimodel.errors import ConfigError, MeshingError, QualityError
 from cimodel.volume import TetMesh
-from cimodel.volume.mesh import tet_volumes
+from cimodel.volume.mesh import LABEL_NAMES, tet_volumes
 from cimodel.volume.quality import (
     QualityReport,
     QualityThresholds,
@@ -52,7 +52,7 @@ def kuhn_cube() -> TetMesh:
     tets = np.array(tets)
     neg = tet_volumes(pts, tets) < 0
     tets[neg] = tets[neg][:, [0, 2, 1, 3]]
-    return TetMesh(pts, tets, [1, 1, 1, 2, 2, 2])
+    return TetMesh(pts, tets, [1, 1, 1, 2, 2, 2], LABEL_NAMES)
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
@@ -205,7 +205,7 @@ def test_report_counts_inverted_in_first_bin():
     mesh = kuhn_cube()
     tets = mesh.tets.copy()
     tets[0] = tets[0][[0, 2, 1, 3]]
-    rep = quality_report(TetMesh(mesh.points, tets, mesh.labels), bins=10)
+    rep = quality_report(TetMesh(mesh.points, tets, mesh.labels, LABEL_NAMES), bins=10)
     assert rep.n_inverted == 1 and rep.histogram[0] == 1
     assert rep.min == pytest.approx(-(2.0**-0.25))
 
@@ -225,7 +225,7 @@ def test_report_rejects_bad_bins(bins):
 
 
 def test_report_rejects_empty_mesh():
-    empty = TetMesh(CORNER, np.zeros((0, 4), dtype=int), np.zeros(0, dtype=int))
+    empty = TetMesh(CORNER, np.zeros((0, 4), dtype=int), np.zeros(0, dtype=int), {})
     with pytest.raises(ConfigError, match="expected at least one tetrahedron"):
         quality_report(empty)
 
@@ -256,7 +256,7 @@ def test_check_quality_names_every_missed_criterion():
     sliver = np.array([[0, 0, 0], [1, 1, 0], [0, 1, eps], [1, 0, eps]], dtype=float) + [2, 0, 0]
     pts = np.vstack([mesh.points, sliver])
     tets = np.vstack([mesh.tets, [[8, 9, 10, 11]]])
-    bad = TetMesh(pts, tets, [*mesh.labels, 6])
+    bad = TetMesh(pts, tets, [*mesh.labels, 6], LABEL_NAMES)
     rep = quality_report(bad)
     with pytest.raises(MeshingError) as info:
         check_quality(rep)

@@ -13,6 +13,7 @@ from .._validation import as_axis, as_point, as_points
 from ..errors import ConfigError
 from ..geometry.curves import arc_length, curve_length
 from .generator import Cochlea
+from .parameters import MHH_PATH_LENGTH_MM, MHH_ST_PROFILE
 
 __all__ = [
     "CochleaMeasures",
@@ -158,8 +159,6 @@ class ProfileComparison:
 
 def compare_st_profile(cochleae) -> ProfileComparison:
     """Mean scala tympani equivalent diameter of ``cochleae`` against the MHH profile."""
-    from .parameters import MHH_PATH_LENGTH_MM, MHH_ST_PROFILE
-
     frac = np.linspace(0.0, 1.0, 101)
     rows, lengths = [], []
     for c in cochleae:

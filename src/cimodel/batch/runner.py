@@ -25,10 +25,12 @@ file system they share with the client (as on any cluster with a shared home or 
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import fcntl
 import json
 import logging
+import multiprocessing as mp
 import os
 import shutil
 import signal
@@ -48,10 +50,14 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from .. import pipeline
 from .._json import dumps
+from ..electrode import load_design
 from ..errors import CimodelError, ConfigError
 from ..pipeline import FORMATS, GenerateConfig
+from ..ssm import default_model, load_shape_model
 from .manifest import case_is_done, read_manifest, write_manifest
+from .population import write_population
 
 __all__ = ["INSERTIONS", "BatchConfig", "BatchProgress", "BatchResult", "BatchInterrupted",
            "patient_seed", "run_batch", "run_case"]
@@ -213,8 +219,6 @@ def _init_worker() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if sys.platform.startswith("linux"):
         try:
-            import ctypes
-
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
         except OSError:  # pragma: no cover - no glibc
             pass
@@ -234,13 +238,12 @@ def run_case(spec: Mapping[str, Any]) -> dict[str, Any]:
         ``status`` (``"done"`` or ``"failed"``), ``error``, ``timing_s``, ``elapsed_s``,
         ``worker``, ``finished``.
     """
-    from ..pipeline import generate
-
     with _CASE_LOCK:
         t0 = time.perf_counter()
         error, timing = None, {}
         try:
-            res = generate(spec["config"], spec["dir"], pictures=bool(spec["pictures"]))
+            # looked up on the module at call time, so a stand-in (tests) can replace it
+            res = pipeline.generate(spec["config"], spec["dir"], pictures=bool(spec["pictures"]))
             timing = dict(res.summary["timing_s"])
         except CimodelError as exc:
             error = f"{type(exc).__name__}: {exc}"
@@ -327,8 +330,6 @@ def run_batch(config: BatchConfig, out: str | os.PathLike,
     BatchInterrupted
         SIGTERM or SIGINT arrived (the manifest records what finished).
     """
-    from .population import write_population
-
     if not isinstance(config, BatchConfig):
         raise ConfigError(f"config: expected a BatchConfig, got {type(config).__name__}")
     out = Path(out)
@@ -407,9 +408,6 @@ def run_batch(config: BatchConfig, out: str | os.PathLike,
 def _preflight(config: BatchConfig) -> bool:
     """Raise once, before any case runs, the errors every case would hit (the design, the
     shape-model file); return whether the shape model is synthetic."""
-    from ..electrode import load_design
-    from ..ssm import default_model, load_shape_model
-
     load_design(config.base.electrode)
     if config.base.model is None:
         return bool(default_model().metadata.get("synthetic", False))
@@ -456,8 +454,6 @@ def _run_local(workers: int, todo: Sequence[dict[str, Any]], specs: Mapping[str,
 
 
 def _run_pools(workers, queue, specs, finished, crashes) -> None:
-    import multiprocessing as mp
-
     while queue:
         pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker)
         broken = []

@@ -26,7 +26,7 @@ import scipy.sparse.linalg as spla
 from .._validation import as_faces, as_points, check_positive
 from ..errors import ConfigError, GeometryError
 from ..geometry.curves import arc_length
-from ..geometry.surface import TriSurface
+from ..geometry.surface import TriSurface, triangle_areas
 
 __all__ = [
     "cotangent_laplacian",
@@ -76,8 +76,7 @@ def cotangent_laplacian(points: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
 
 
 def _vertex_areas(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    a, b, c = (points[faces[:, i]] for i in range(3))
-    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    area = triangle_areas(points, faces)
     out = np.zeros(len(points))
     for k in range(3):
         np.add.at(out, faces[:, k], area / 3.0)

@@ -30,7 +30,6 @@ import hashlib
 import json
 import logging
 import math
-import os
 import re
 import time
 from dataclasses import dataclass, field
@@ -40,11 +39,12 @@ from typing import Any, Literal, Mapping
 
 import numpy as np
 
-from .._files import atomic_file
+from .._files import atomic_file, cache_dir
 from .._validation import as_faces, as_points
 from .._version import __version__
 from ..errors import ConfigError, MeshingError
 from ..geometry.gmsh_session import gmsh_session
+from ..geometry.quality import triangle_radius_ratio
 from ..geometry.surface import TriSurface, signed_volume, triangle_areas
 from .centreline import design_centreline, heat_centreline, project_onto_centreline
 from .designs import DEFAULT_DESIGN, ElectrodeDesign, load_design
@@ -68,18 +68,6 @@ SILICONE = 1
 # Bump when the geometry construction or the meshing recipe changes (invalidates caches).
 _MESHER_REVISION = 1
 _MIN_QUALITY_WARN = 0.3
-
-
-def _radius_ratio(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Normalised radius ratio ``2 r_in / r_circ`` of each triangle (1 = equilateral)."""
-    a, b, c = (points[faces[:, i]] for i in range(3))
-    la = np.linalg.norm(b - c, axis=1)
-    lb = np.linalg.norm(c - a, axis=1)
-    lc = np.linalg.norm(a - b, axis=1)
-    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q = 8.0 * area**2 / (la * lb * lc * (la + lb + lc) / 2.0)
-    return np.nan_to_num(q, nan=0.0)
 
 
 # ====================================================================== data class
@@ -268,7 +256,7 @@ class ElectrodeMesh:
     # ------------------------------------------------------------------ measures
     def triangle_quality(self) -> np.ndarray:
         """Radius ratio ``2 r_in / r_circ`` of every face ``(m,) float`` (gmsh's "gamma")."""
-        return _radius_ratio(self.points, self.faces)
+        return triangle_radius_ratio(self.points, self.faces)
 
     def contact_areas_mm2(self) -> np.ndarray:
         """Exposed (outer) area of each contact in the mesh ``(n_contacts,) float``, mm²."""
@@ -286,14 +274,12 @@ class ElectrodeMesh:
 
 # ====================================================================== cache
 def electrode_cache_dir() -> Path:
-    """Folder of the electrode mesh cache.
+    """Folder of the electrode mesh cache: :func:`cimodel._files.cache_dir` ``("electrodes")``.
 
     ``$CIMODEL_CACHE_DIR/electrodes`` if the variable is set, else
     ``~/.cache/cimodel/electrodes``.
     """
-    root = os.environ.get("CIMODEL_CACHE_DIR")
-    base = Path(root).expanduser() if root else Path.home() / ".cache" / "cimodel"
-    return base / "electrodes"
+    return cache_dir("electrodes")
 
 
 def mesh_cache_key(design: ElectrodeDesign, target_triangles: int) -> str:
@@ -687,7 +673,7 @@ def _mesh_with_gmsh(d: ElectrodeDesign, target: int) -> dict[str, Any]:
         t_mesh = time.perf_counter() - t_mesh
         gmsh_version = gmsh.__version__
 
-    q = _radius_ratio(points, faces)
+    q = triangle_radius_ratio(points, faces)
     info = {
         "gmsh": gmsh_version,
         "cimodel": __version__,

@@ -15,50 +15,15 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from ..errors import GeometryError
+from ..geometry.surface import sample_surface, vertex_normals
 
 logger = logging.getLogger(__name__)
 
 #: Mean squared residual (mm²) that a weight of 1 SD costs in the prior term.
 DEFAULT_PRIOR = 1e-4
-
-
-def vertex_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals ``(n, 3)``."""
-    p = points[faces]
-    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    n = np.zeros_like(points)
-    for k in range(3):
-        np.add.at(n, faces[:, k], fn)
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    return n / np.where(norm > 0, norm, 1.0)
-
-
-def sample_surface(points: np.ndarray, faces: np.ndarray, spacing_mm: float = 0.06,
-                   max_points: int = 200_000) -> tuple[np.ndarray, np.ndarray]:
-    """Points on a triangle surface about ``spacing_mm`` apart, and the face normals there.
-
-    Deterministic (a fixed seed): the vertices, plus area-weighted random points on the
-    faces where the mesh is coarser than the spacing.
-    """
-    p = points[faces]
-    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    area2 = np.linalg.norm(fn, axis=1)
-    good = area2 > 0
-    fn = fn[good] / area2[good, None]
-    p, area = p[good], 0.5 * area2[good]
-    vn = vertex_normals(points, faces)
-    n_extra = int(min(max_points, max(0.0, area.sum() / spacing_mm**2 - len(points))))
-    if n_extra == 0:
-        return points.copy(), vn
-    rng = np.random.default_rng(0)
-    f = rng.choice(len(p), size=n_extra, p=area / area.sum())
-    u, v = rng.random(n_extra), rng.random(n_extra)
-    flip = u + v > 1
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    q = p[f, 0] + u[:, None] * (p[f, 1] - p[f, 0]) + v[:, None] * (p[f, 2] - p[f, 0])
-    return np.concatenate([points, q]), np.concatenate([vn, fn[f]])
 
 
 @dataclass(frozen=True)
@@ -98,13 +63,8 @@ class BlockModel:
 
 
 def rotation_exp(omega: np.ndarray) -> np.ndarray:
-    """Rotation matrix of the rotation vector ``omega`` (Rodrigues)."""
-    a = float(np.linalg.norm(omega))
-    if a < 1e-12:
-        return np.eye(3)
-    k = omega / a
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
+    """Rotation matrix ``(3, 3)`` of the rotation vector ``omega`` ``(3,)`` rad (Rodrigues)."""
+    return Rotation.from_rotvec(np.asarray(omega, dtype=np.float64)).as_matrix()
 
 
 @dataclass(frozen=True)

@@ -13,11 +13,16 @@ from typing import Any, Literal, Mapping
 
 import numpy as np
 
+from .._files import staged_dir
 from .._json import dumps, plain
 from .._version import __version__
 from ..anatomy.generator import Cochlea
 from ..errors import ConfigError
 from ..geometry.surface import TriSurface
+from ..io import write_surface
+from ..ssm import default_model, load_shape_model
+from .report import plot_slices
+from .synthetic import _transform_cochlea
 
 __all__ = ["FitResult", "Kind", "load_fit", "write_fit", "surface_distances"]
 
@@ -77,8 +82,6 @@ class FitResult:
 
     def load_model(self):
         """The shape model the fit used."""
-        from ..ssm import default_model, load_shape_model
-
         return default_model() if self.model_path is None else load_shape_model(self.model_path)
 
     def model_cochlea(self, model=None) -> Cochlea:
@@ -88,8 +91,6 @@ class FitResult:
 
     def cochlea(self, model=None) -> Cochlea:
         """The fitted cochlea in the data's physical coordinates (overlays the CT)."""
-        from .synthetic import _transform_cochlea
-
         return _transform_cochlea(self.model_cochlea(model), self.pose)
 
     def with_info(self, **values: Any) -> "FitResult":
@@ -114,16 +115,7 @@ class FitResult:
 
 def surface_distances(a: TriSurface, b: TriSurface) -> tuple[np.ndarray, np.ndarray]:
     """Exact point-to-surface distances: from a's vertices to b, and from b's vertices to a."""
-    from ..geometry.vtk_objects import polydata, pyvista
-
-    pv = pyvista()
-
-    def dist(points: np.ndarray, surf: TriSurface) -> np.ndarray:
-        cloud = pv.PolyData(np.asarray(points, dtype=np.float64))
-        out = cloud.compute_implicit_distance(polydata(surf))
-        return np.abs(np.asarray(out.point_data["implicit_distance"]))
-
-    return dist(a.points, b), dist(b.points, a)
+    return np.abs(b.signed_distance(a.points)), np.abs(a.signed_distance(b.points))
 
 
 def load_fit(folder: str | os.PathLike) -> FitResult:
@@ -166,9 +158,6 @@ def write_fit(folder: str | os.PathLike, result: FitResult, *, image=None, data:
     ``slices.png`` (three orthogonal slices through the cochlea with the fitted contour:
     of the CT ``image``, or of the ``data`` surface) and ``report.html``.
     """
-    from .._files import staged_dir
-    from ..io import write_surface
-
     model = result.load_model() if model is None else model
     cochlea = result.cochlea(model)
     with staged_dir(folder, name="out") as tmp:
@@ -182,8 +171,6 @@ def write_fit(folder: str | os.PathLike, result: FitResult, *, image=None, data:
         }, indent=2) + "\n", encoding="utf-8")
         (tmp / "fit.json").write_text(dumps(result.as_dict(), indent=2) + "\n", encoding="utf-8")
         if pictures:
-            from .report import plot_slices
-
             plot_slices(tmp / "slices.png", cochlea, result, image=image, data=data)
             _write_html(tmp / "report.html", result)
     return Path(folder)

@@ -25,6 +25,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import SimpleITK as sitk
 from scipy import sparse
 from scipy.spatial import cKDTree
 
@@ -130,8 +131,6 @@ def correspond_surface(
 def label_image_surface(path: str | os.PathLike, *, label: int | None = None) -> TriSurface:
     """The boundary of the labelled voxels of a label image (physical mm, sub-voxel: the
     0.5 level of the lightly smoothed mask). ``label``: only that value (default: all > 0)."""
-    import SimpleITK as sitk
-
     pv = pyvista()
     img = read_image(path, name="segmentations")
     if img.GetDimension() != 3:

@@ -28,9 +28,14 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+import SimpleITK as sitk
+from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from ..errors import ConfigError, GeometryError
 from ..geometry.surface import TriSurface
+from ..geometry.vtk_objects import polydata, pyvista
+from ..ssm import default_model
 from . import _core
 from ._result import FitResult
 from .surface import _finish, fit_block_to_target, pose_matrix
@@ -57,8 +62,6 @@ def read_image(path: str | os.PathLike, *, name: str = "ct"):
     ConfigError
         If the path does not exist, is of an unknown kind or cannot be read.
     """
-    import SimpleITK as sitk
-
     path = Path(path)
     if not path.exists():
         raise ConfigError(f"{name}: no file or folder at {str(path)!r}")
@@ -95,8 +98,6 @@ def check_image(image, *, name: str = "ct", spacing: Sequence[float] | None = No
         Not 3D, several components, no spacing (see above), a spacing outside 0.01–1 mm,
         NaN or infinite values, a constant image.
     """
-    import SimpleITK as sitk
-
     if image.GetDimension() != 3 or min(image.GetSize()) < 2:
         raise ConfigError(f"{name}: expected a 3D image, got a {image.GetDimension()}D image of size "
                           f"{tuple(image.GetSize())}")
@@ -198,10 +199,6 @@ def find_cochlea(image, *, model=None, seed_point: Sequence[float] | None = None
         If no dark component enclosed by bone of a plausible volume is in the field of view
         (the message says what was found, e.g. one touching the border).
     """
-    import SimpleITK as sitk
-
-    from ..ssm import default_model
-
     model = default_model() if model is None else model
     v_model = abs(model.instance().lumen.volume)
     sp = np.asarray(image.GetSpacing())
@@ -258,8 +255,6 @@ def find_cochlea(image, *, model=None, seed_point: Sequence[float] | None = None
 
 def crop_to_box(image, box: Sequence[float], *, name: str = "box"):
     """The image cropped to a physical box ``(x0, y0, z0, x1, y1, z1)`` (mm)."""
-    import SimpleITK as sitk
-
     b = np.asarray(box, dtype=np.float64).ravel()
     if b.shape != (6,) or not np.all(np.isfinite(b)):
         raise ConfigError(f"{name}: expected 6 finite numbers x0,y0,z0,x1,y1,z1 (mm), got {b.tolist()}")
@@ -278,8 +273,6 @@ def crop_to_box(image, box: Sequence[float], *, name: str = "box"):
 def _crop(image, region: CochleaRegion, margin_mm: float = 1.0):
     """The image around the component (``sub``) and the component dilated by ``margin_mm``
     there (a boolean ``(z, y, x)`` array)."""
-    import SimpleITK as sitk
-
     sp = np.asarray(image.GetSpacing())
     r = [int(np.ceil(margin_mm / s)) for s in sp]
     near = sitk.BinaryDilate(region.mask, r)
@@ -298,10 +291,6 @@ def _crop(image, region: CochleaRegion, margin_mm: float = 1.0):
 def _iso_surface(sub, near: np.ndarray, region: CochleaRegion) -> TriSurface:
     """Iso-surface half-way between fluid and bone of ``sub`` lightly smoothed (σ = half a
     voxel), everything beyond ``near`` set to bone; physical coordinates."""
-    import SimpleITK as sitk
-
-    from ..geometry.vtk_objects import pyvista
-
     pv = pyvista()
     sp = np.asarray(sub.GetSpacing())
     smooth = sitk.SmoothingRecursiveGaussian(sub, float(0.5 * sp.min()))
@@ -343,10 +332,6 @@ def render_lumen(lumen: TriSurface, grid, sigma_mm: float, *, fine_mm: float | N
 
     The lumen is voxelised on a fine grid in the image's axes, blurred, then sampled.
     """
-    from scipy import ndimage
-
-    from ..geometry.vtk_objects import polydata, pyvista
-
     pv = pyvista()
     sp = np.asarray(grid.GetSpacing())
     size = np.asarray(grid.GetSize())
@@ -374,8 +359,6 @@ def _psf_and_correction(sub, near, region: CochleaRegion, fitted: TriSurface, da
 
     Returns the corrected data surface and the PSF σ (mm).
     """
-    import SimpleITK as sitk
-
     arr = sitk.GetArrayFromImage(sub).astype(np.float64)
     sp = np.asarray(sub.GetSpacing())
     contrast = region.fluid_level - region.bone_level
@@ -396,7 +379,6 @@ def _psf_and_correction(sub, near, region: CochleaRegion, fitted: TriSurface, da
     _, j = target.tree.query(sim_iso.points)
     nrm = target.normals[j]
     bias = -np.einsum("ij,ij->i", nrm, sim_iso.points - target.points[j])[:, None] * nrm
-    from scipy.spatial import cKDTree
 
     _, k = cKDTree(sim_iso.points).query(data.points)
     logger.info("ct: PSF σ %.2f mm; iso-surface bias %.3f mm mean", sigma,
@@ -448,8 +430,6 @@ def fit_ct(
         ``pose`` maps model coordinates to the CT's physical coordinates; ``info`` holds
         the spacing, the threshold and grey levels, the timings.
     """
-    from ..ssm import default_model
-
     t0 = time.perf_counter()
     if isinstance(image, (str, os.PathLike)):
         source = str(image) if source is None else source

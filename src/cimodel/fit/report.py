@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import SimpleITK as sitk
 
 from ..anatomy.generator import Cochlea
 from ..geometry.surface import TriSurface
@@ -53,8 +54,6 @@ def plot_slices(out: str | os.PathLike, cochlea: Cochlea, result, *, image=None,
     fitted = cochlea.lumen if result.kind == "lumen" else cochlea.scala_tympani
     fig, axs = plt.subplots(1, 3, figsize=(15, 5.4))
     if image is not None:
-        import SimpleITK as sitk
-
         arr = sitk.GetArrayFromImage(image)  # (z, y, x)
         sp = np.asarray(image.GetSpacing())
         fit_idx = _to_index_frame(fitted, image)

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import ConfigError, GeometryError
 from ..geometry.surface import TriSurface
+from ..ssm import default_model
 from . import _core
 from ._result import FitResult, Kind, surface_distances
 
@@ -29,8 +30,7 @@ MIN_DIAGONAL_MM = 2.0
 
 def surface_is_closed(surface: TriSurface) -> bool:
     """True if every edge is shared by exactly two faces."""
-    _, counts = surface.edges_unique()
-    return bool(len(counts) and np.all(counts == 2))
+    return surface.is_closed
 
 
 def check_surface(surface: TriSurface, *, name: str = "surface", allow_open: bool = False) -> bool:
@@ -52,8 +52,7 @@ def check_surface(surface: TriSurface, *, name: str = "surface", allow_open: boo
         )
     closed = surface_is_closed(surface)
     if not closed:
-        _, counts = surface.edges_unique()
-        n_open = int(np.sum(counts == 1))
+        n_open = len(surface.boundary_edges)
         msg = (f"{name}: expected a closed surface (every edge shared by two faces), got "
                f"{n_open} boundary edges")
         if not allow_open:
@@ -163,8 +162,6 @@ def fit_surface(
     ConfigError
         An unknown ``kind``.
     """
-    from ..ssm import default_model
-
     t0 = time.perf_counter()
     model = default_model() if model is None else model
     if not model.has_cochlea:

@@ -15,13 +15,18 @@ membranes inside it are invisible on clinical CT and are not drawn.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+import SimpleITK as sitk
+from scipy import ndimage
+from scipy.spatial.transform import Rotation
+from scipy.special import erf
 
 from .._validation import check_positive, check_range
 from ..anatomy.generator import Cochlea
 from ..errors import ConfigError
+from ..ssm import default_model
 
 __all__ = ["SyntheticCT", "synthetic_ct", "random_pose", "FLUID_HU", "BONE_HU", "SOFT_TISSUE_HU"]
 
@@ -75,8 +80,7 @@ def random_pose(rng: np.random.Generator, max_rotation_deg: float, max_translati
     axis = rng.standard_normal(3)
     axis /= np.linalg.norm(axis)
     angle = np.deg2rad(rng.uniform(0.0, max_rotation_deg))
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    r = np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k  # Rodrigues
+    r = Rotation.from_rotvec(angle * axis).as_matrix()
     d = rng.standard_normal(3)
     t = d / np.linalg.norm(d) * rng.uniform(0.0, max_translation_mm)
     m = np.eye(4)
@@ -143,13 +147,7 @@ def synthetic_ct(
     -------
     SyntheticCT
     """
-    import SimpleITK as sitk
-    from scipy import ndimage
-    from scipy.special import erf
-
     from ..geometry.vtk_objects import polydata
-    from ..ssm import default_model
-
     check_range(voxel_mm, "voxel_mm", 0.05, 1.0, unit="mm")
     check_range(noise_hu, "noise_hu", 0.0, 1000.0, unit="HU")
     check_range(max_rotation_deg, "max_rotation_deg", 0.0, 180.0, unit="deg")
@@ -211,8 +209,6 @@ def synthetic_ct(
 
 def _transform_cochlea(cochlea: Cochlea, matrix: np.ndarray) -> Cochlea:
     """The cochlea moved by a 4×4 matrix (surfaces and landmarks)."""
-    from dataclasses import replace
-
     m = np.asarray(matrix, dtype=np.float64)
     if m.shape != (4, 4):
         raise ConfigError(f"matrix: expected shape (4, 4), got {m.shape}")

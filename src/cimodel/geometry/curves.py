@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.spatial import cKDTree
 
 from .._validation import as_points
 from ..errors import ConfigError, GeometryError
@@ -191,8 +193,6 @@ def resample_at(
         # t < 0 or t > 1 only when extrapolating: straight along the end segment.
         pts = c[idx] + t[:, None] * (c[idx + 1] - c[idx])
     else:
-        from scipy.interpolate import CubicSpline
-
         spline = CubicSpline(arc, c, axis=0, bc_type="not-a-knot")
         inside = np.clip(q, 0.0, total)
         pts = spline(inside)
@@ -425,8 +425,6 @@ def nearest_on_polyline(
     if nseg <= _DENSE_MAX_SEGMENTS or len(qp) == 0:
         seg, t, d2 = _nearest_dense(qp, a, d, dd)
     else:
-        from scipy.spatial import cKDTree
-
         tree = cKDTree(a + 0.5 * d)
         half_max = 0.5 * float(np.sqrt(dd.max()))
         k = min(_TREE_CANDIDATES, nseg)

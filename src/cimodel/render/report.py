@@ -11,6 +11,7 @@ import numpy as np
 
 from .._json import dumps
 from ..geometry.vtk_objects import polydata, pyvista, tet_grid
+from ..volume.quality import tet_quality
 from .scenes import BEIGE, BLUE
 
 __all__ = ["write_report", "write_report_html"]
@@ -68,7 +69,6 @@ def write_report(folder: Path, res, summary: Mapping[str, Any]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..volume.quality import tet_quality
 
     q = tet_quality(res.mesh)
     fig, ax = plt.subplots(figsize=(6.5, 3.8), dpi=120)

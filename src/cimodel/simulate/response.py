@@ -65,10 +65,13 @@ from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
 
 from .._validation import check_positive
 from ..errors import ConfigError, GeometryError
 from ..fibers.fibers import FiberBundle
+from .cable import cable_thresholds
 from .solver import Solution
 
 __all__ = [
@@ -188,8 +191,6 @@ def locate(points: np.ndarray, tets: np.ndarray, x: np.ndarray, *, tol: float = 
     bary : (q, 4) float64
         Barycentric coordinates in ``cell``.
     """
-    from scipy.spatial import cKDTree
-
     x = np.asarray(x, dtype=np.float64)
     cent = points[tets].mean(axis=1)
     tree = cKDTree(cent)
@@ -226,8 +227,6 @@ def compartment_interpolator(solution: Solution, fibers: FiberBundle):
     GeometryError
         If a fibre node lies outside the mesh.
     """
-    import scipy.sparse as sp
-
     mask = np.arange(fibers.points.shape[1])[None, :] < np.asarray(fibers.n_nodes)[:, None]
     x = np.asarray(fibers.points)[mask]
     cell, bary = locate(solution.points, solution.tets, x)
@@ -273,8 +272,6 @@ def recovered_gradient(points: np.ndarray, tets: np.ndarray, fields: np.ndarray)
     (n, 3, S) float64
         Recovered gradient (V/mm per A).
     """
-    import scipy.sparse as sp
-
     p = points[tets]  # (m, 4, 3)
     J = np.stack([p[:, i] - p[:, 0] for i in (1, 2, 3)], axis=1)  # rows: edge vectors
     vol = np.abs(np.linalg.det(J)) / 6.0
@@ -440,8 +437,6 @@ def fiber_response(
     polarity = np.where(peak_val > 0, "anodic", "cathodic")
     threshold_ma = threshold_a * 1e3
     if threshold_model == "cable":
-        from .cable import cable_thresholds
-
         threshold_ma = cable_thresholds(unit, fibers.n_nodes, ds, params=cable_params)
     activated = (threshold_ma[:, :, None] <= sweep[None, None, :]).sum(axis=1).astype(np.int64)
     a = current * 1e-3

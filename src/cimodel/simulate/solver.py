@@ -49,7 +49,10 @@ from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+import pyamg
 import scipy.sparse as sp
+from skfem import Basis, BilinearForm, ElementTetP1, MeshTet
+from skfem.helpers import dot, grad
 
 from ..errors import ConfigError, GeometryError
 from ..materials.tables import MaterialTable
@@ -212,9 +215,6 @@ class Solution:
 
 def _stiffness(points: np.ndarray, tets: np.ndarray, sigma: np.ndarray) -> sp.csr_matrix:
     """``K`` (n × n, siemens) for P1 elements; mesh in mm, σ in S/m (hence the 1e-3)."""
-    from skfem import Basis, BilinearForm, ElementTetP1, MeshTet
-    from skfem.helpers import dot, grad
-
     m = MeshTet(np.ascontiguousarray(points.T), np.ascontiguousarray(tets.T), validate=False)
     basis = Basis(m, ElementTetP1())
 
@@ -332,8 +332,6 @@ def solve(
     GeometryError
         If a contact touches the outer (grounded) boundary or two contacts share nodes.
     """
-    import pyamg
-
     if not isinstance(mesh, TetMesh):
         raise ConfigError(f"mesh: expected a TetMesh, got {type(mesh).__name__}")
     rtol = float(rtol)

@@ -19,8 +19,9 @@ Lengths are in mm (converted to m inside), ρ in Ω·m, I in A, φ in V.
 from __future__ import annotations
 
 import numpy as np
+from skfem import Basis, ElementTetP1, MeshTet
 
-from .._validation import check_positive
+from .._validation import as_points, check_positive
 from ..errors import ConfigError, MeshingError
 from ..geometry.gmsh_session import gmsh_session
 from ..volume.mesh import TetMesh, tet_volumes
@@ -143,8 +144,6 @@ def l2_error(solution, channel: int, exact, *, r_min_mm: float) -> float:
     r_min_mm : float
         Elements nearer to the origin are left out (the electrode and its neighbourhood).
     """
-    from skfem import Basis, ElementTetP1, MeshTet
-
     pts, tets = solution.points, solution.tets
     cent = pts[tets].mean(axis=1)
     sel = np.flatnonzero(np.linalg.norm(cent, axis=1) > r_min_mm)
@@ -182,7 +181,6 @@ def ball_with_electrodes(
     -------
     TetMesh
     """
-    from .._validation import as_points
     R = check_positive(outer_mm, "outer_mm", unit="mm")
     a = check_positive(radius_mm, "radius_mm", unit="mm")
     c = as_points(centres_mm, "centres_mm")

@@ -24,8 +24,9 @@ import numpy as np
 
 from .._files import atomic_file
 from .._version import __version__
-from ..anatomy.generator import LANDMARK_NAMES, Cochlea
+from ..anatomy.generator import LANDMARK_NAMES, MIN_BONE_MM, Cochlea
 from ..errors import ShapeModelError
+from ..geometry.intersections import find_intersections
 from ..geometry.surface import TriSurface
 from .procrustes import Alignment, apply_transform, fit_transform, generalised_procrustes
 
@@ -328,9 +329,6 @@ class ShapeModel:
 
     def _invalid(self, w: np.ndarray, bound: float) -> str | None:
         """Why the instance for weights ``w`` is not an anatomy, or None."""
-        from ..anatomy.generator import MIN_BONE_MM
-        from ..geometry.intersections import find_intersections
-
         shape = self.instance(w, bound=bound) if self.has_cochlea else None
         lumen = shape.lumen if shape is not None else self.instance_surface(w, bound=bound)
         pairs = len(find_intersections(lumen.points, lumen.faces).pairs)

@@ -1,78 +1,60 @@
-"""A labelled tetrahedral mesh as a frozen dataclass of plain arrays."""
+"""The label names of the implanted-cochlea model; the mesh type lives in geometry."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Mapping
 
-import numpy as np
-
-from .._validation import as_faces, as_points
 from ..errors import ConfigError
+from ..geometry.quality import tet_volumes
+from ..geometry.tetmesh import TetMesh
 
-__all__ = ["TetMesh", "LABEL_NAMES", "tet_volumes"]
+__all__ = ["TetMesh", "LABEL_NAMES", "label_name", "model_label_names", "tet_volumes"]
 
-#: The 15 bodies of the implanted-cochlea model, label id -> name. Contact 1 is the most
-#: apical; the two contacts of a paired channel share its label.
-LABEL_NAMES: Mapping[int, str] = MappingProxyType(
-    {1: "bone", 2: "cochlea", 3: "silicone", **{3 + k: f"contact_{k}" for k in range(1, 13)}}
-)
-
-
-def tet_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    """Signed volumes of tetrahedra ``(m,)`` mm³ (> 0 for positive orientation)."""
-    a, b, c, d = (points[tets[:, i]] for i in range(4))
-    return np.einsum("ij,ij->i", b - a, np.cross(c - a, d - a)) / 6.0
+#: Label ids of the three bulk bodies; contact bodies follow at ``3 + channel``.
+BULK_LABELS: Mapping[int, str] = MappingProxyType({1: "bone", 2: "cochlea", 3: "silicone"})
 
 
-@dataclass(frozen=True, repr=False)
-class TetMesh:
-    """A tetrahedral mesh with one integer label per tetrahedron.
+def model_label_names(n_channels: int) -> Mapping[int, str]:
+    """Label id -> name of a model whose array has ``n_channels`` stimulation channels.
 
-    Attributes
+    Parameters
     ----------
-    points : (n, 3) float64, mm
-    tets : (m, 4) int64
-        0-based node indices, positively oriented (volume > 0).
-    labels : (m,) int32
-        Body id of each tetrahedron (see :data:`LABEL_NAMES`).
-    label_names : Mapping[int, str]
-        Name of every id that occurs in ``labels``.
+    n_channels : int
+        Number of channels of the electrode design (>= 0); channel ``k`` is label ``3 + k``,
+        named ``contact_k`` (channel 1 the most apical; the contacts of a paired channel
+        share its label).
+
+    Returns
+    -------
+    Mapping[int, str]
+        ``{1: "bone", 2: "cochlea", 3: "silicone", 4: "contact_1", ...}``.
+
+    Examples
+    --------
+    >>> dict(model_label_names(2))
+    {1: 'bone', 2: 'cochlea', 3: 'silicone', 4: 'contact_1', 5: 'contact_2'}
     """
+    if isinstance(n_channels, bool) or not isinstance(n_channels, int) or n_channels < 0:
+        raise ConfigError(f"n_channels: expected a non-negative integer, got {n_channels!r}")
+    return MappingProxyType({**BULK_LABELS, **{3 + k: f"contact_{k}" for k in range(1, n_channels + 1)}})
 
-    points: np.ndarray
-    tets: np.ndarray
-    labels: np.ndarray
-    label_names: Mapping[int, str] = field(default_factory=lambda: dict(LABEL_NAMES))
 
-    def __post_init__(self) -> None:
-        pts = as_points(self.points, "points")
-        tets = as_faces(self.tets, "tets", n_points=len(pts), k=4)
-        labels = np.asarray(self.labels).astype(np.int32).ravel()
-        if labels.shape != (len(tets),):
-            raise ConfigError(
-                f"labels: expected shape ({len(tets)},) (one per tetrahedron), got {labels.shape}"
-            )
-        names = {int(k): str(v) for k, v in dict(self.label_names).items()}
-        missing = sorted(set(np.unique(labels).tolist()) - set(names))
-        if missing:
-            raise ConfigError(f"label_names: no name given for label ids {missing}")
-        for a in (pts, tets, labels):
-            a.setflags(write=False)
-        object.__setattr__(self, "points", pts)
-        object.__setattr__(self, "tets", tets)
-        object.__setattr__(self, "labels", labels)
-        object.__setattr__(self, "label_names", MappingProxyType(names))
+def label_name(label: int) -> str:
+    """Name of a label id of the model: ``bone``, ``cochlea``, ``silicone`` or ``contact_k``.
 
-    def __repr__(self) -> str:
-        return f"TetMesh(points={len(self.points)}, tets={len(self.tets)}, labels={sorted(set(self.labels.tolist()))})"
+    Examples
+    --------
+    >>> label_name(2), label_name(15)
+    ('cochlea', 'contact_12')
+    """
+    if label in BULK_LABELS:
+        return BULK_LABELS[label]
+    if label > 3:
+        return f"contact_{label - 3}"
+    raise ConfigError(f"label: expected a label id >= 1, got {label!r}")
 
-    @property
-    def volumes(self) -> np.ndarray:
-        """Signed volume of every tetrahedron ``(m,)`` mm³."""
-        return tet_volumes(self.points, self.tets)
 
-    def label_volume(self, label: int) -> float:
-        """Total volume (mm³) of the tetrahedra with this label."""
-        return float(self.volumes[self.labels == label].sum())
+#: The labels of the default (12-channel) model. Meshes carry their own names; this is
+#: what the material tables' defaults cover.
+LABEL_NAMES: Mapping[int, str] = model_label_names(12)

@@ -18,9 +18,9 @@ the size grows towards ``bone_size`` (HXT grading, optionally a size field).
 Quality is checked against :class:`QualityThresholds`; if it is not met, the optimisers of
 ``MeshingOptions.optimizers`` run in turn (gmsh ``Relocate3D``, the default tetrahedral
 optimiser, ``Netgen``) until it is, or :class:`~cimodel.errors.MeshingError` is raised.
-The quality measure used here is the edge-based shape measure
-:math:`6\\sqrt{2}\\,V / l_\\text{rms}^3` (1 for the regular tetrahedron, 0 when degenerate),
-computed in :func:`_tet_quality`.
+The quality measure is the one the thresholds name: by default the edge-based shape measure
+:math:`6\\sqrt{2}\\,V / l_\\text{rms}^3` (1 for the regular tetrahedron, 0 when degenerate,
+:func:`~cimodel.geometry.quality.tet_volume_length_ratio`), or eq. 6.
 
 References
 ----------
@@ -32,7 +32,13 @@ References
 
 from __future__ import annotations
 
+import ctypes
 import logging
+import os
+import pickle
+import subprocess
+import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -43,7 +49,13 @@ import numpy as np
 from .._validation import check_positive, check_range
 from ..errors import ConfigError, MeshingError, QualityError
 from ..geometry.gmsh_session import gmsh_session
-from .mesh import LABEL_NAMES, TetMesh, tet_volumes
+from ..geometry.quality import (
+    MEASURE_FORMULAS,
+    QualityStats,
+    QualityThresholds,
+    tet_volumes,
+)
+from ..geometry.tetmesh import TetMesh
 from .surfaces import (
     OUTSIDE,
     IntersectionReport,
@@ -66,46 +78,14 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-#: Name of the tetrahedron quality measure used for the checks and the report.
-QUALITY_MEASURE = "6*sqrt(2)*V/l_rms^3"
+#: Formula of the volume mesher's default tetrahedron quality measure.
+QUALITY_MEASURE = MEASURE_FORMULAS["volume_length"]
 
 _OPTIMIZERS = ("Relocate3D", "", "Netgen", "HighOrder", "Laplace2D")
 
 
-def _tet_quality(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    """Shape quality :math:`6\\sqrt{2}\\,V / l_\\text{rms}^3` of every tetrahedron ``(m,)``.
-
-    ``V`` is the signed volume and ``l_rms`` the root mean square of the six edge lengths;
-    1 for the regular tetrahedron, 0 for a degenerate one, negative if inverted.
-    """
-    p = points[tets]
-    vol = tet_volumes(points, tets)
-    pairs = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
-    l2 = sum(((p[:, i] - p[:, j]) ** 2).sum(axis=1) for i, j in pairs) / 6.0
-    return 6.0 * np.sqrt(2.0) * vol / np.maximum(l2, 1e-300) ** 1.5
-
-
-@dataclass(frozen=True)
-class QualityThresholds:
-    """Minimum tetrahedron quality a mesh must reach (measure: :data:`QUALITY_MEASURE`).
-
-    Parameters
-    ----------
-    mean : float
-        Mean quality (default 0.8; the paper reports 0.8 +- 0.15 for its models).
-    min : float
-        Worst tetrahedron (default 0.1: no slivers).
-    p01 : float
-        1st percentile (default 0.4: at most 1 % of the tetrahedra below it).
-    """
-
-    mean: float = 0.8
-    min: float = 0.1
-    p01: float = 0.4
-
-    def __post_init__(self) -> None:
-        for name in ("mean", "min", "p01"):
-            check_range(getattr(self, name), name, 0.0, 1.0)
+def _default_thresholds() -> QualityThresholds:
+    return QualityThresholds(measure="volume_length")
 
 
 @dataclass(frozen=True)
@@ -128,7 +108,10 @@ class MeshingOptions:
         If set, the size within ``2 * contact_size`` of the contact surfaces is at most
         this (a Threshold field). The contact triangles already bound the size there.
     thresholds : QualityThresholds
-        Quality to reach.
+        Quality to reach, and the tetrahedron measure it bounds (used for the checks and
+        the report). Default: the paper's limits (mean 0.8, min 0.1, p01 0.4) on the
+        edge-based measure :data:`QUALITY_MEASURE`, which is stricter than eq. 6 (see the
+        notes of :func:`mesh_soup`); ``QualityThresholds()`` bounds eq. 6, as the pipeline does.
     optimizers : tuple of str
         gmsh optimisers tried in turn until the thresholds are met (default
         ``("Relocate3D", "", "Netgen")``; ``""`` is gmsh's default tetrahedral optimiser;
@@ -136,11 +119,6 @@ class MeshingOptions:
     volume_tolerance : float
         Largest accepted relative difference between the volume of a label's tetrahedra
         and the volume enclosed by its surfaces (default 0.01).
-    quality : callable, optional
-        ``quality(points (n, 3), tets (m, 4)) -> (m,)`` tetrahedron quality used for the
-        thresholds and the report (default: :data:`QUALITY_MEASURE`). The thresholds'
-        defaults are the values the paper reports for its eq. 6 measure; the edge-based
-        default measure is stricter (see the notes of :func:`mesh_soup`).
     isolate : bool
         Run gmsh in a fresh process (default), so that the same soup gives the same mesh
         whatever the calling process did before (see :func:`_fill_isolated`). False meshes
@@ -151,10 +129,9 @@ class MeshingOptions:
     grading: float | None = None
     near_size: float = 0.15
     contact_size: float | None = None
-    thresholds: QualityThresholds = field(default_factory=QualityThresholds)
+    thresholds: QualityThresholds = field(default_factory=_default_thresholds)
     optimizers: tuple[str, ...] = ("Relocate3D", "", "Netgen")
     volume_tolerance: float = 0.01
-    quality: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
     isolate: bool = True
 
     def __post_init__(self) -> None:
@@ -175,55 +152,16 @@ class MeshingOptions:
             raise ConfigError(f"optimizers: expected names from {list(_OPTIMIZERS)}, got {unknown}")
         object.__setattr__(self, "optimizers", opts)
         check_range(self.volume_tolerance, "volume_tolerance", 0.0, 1.0)
-        if self.quality is not None and not callable(self.quality):
-            raise ConfigError(f"quality: expected a callable, got {type(self.quality).__name__}")
 
     @property
     def quality_function(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-        """The tetrahedron quality measure in use."""
-        return _tet_quality if self.quality is None else self.quality
+        """The tetrahedron quality measure the thresholds bound."""
+        return self.thresholds.function
 
     @property
     def quality_name(self) -> str:
-        """Name of the quality measure in use."""
-        if self.quality is None:
-            return QUALITY_MEASURE
-        return getattr(self.quality, "__qualname__", repr(self.quality))
-
-
-@dataclass(frozen=True)
-class QualityStats:
-    """Summary of tetrahedron qualities (measure: :data:`QUALITY_MEASURE`).
-
-    Attributes
-    ----------
-    n : int
-        Number of tetrahedra.
-    mean, std, min, p01 : float
-        Mean, standard deviation, minimum and 1st percentile.
-    """
-
-    n: int
-    mean: float
-    std: float
-    min: float
-    p01: float
-
-    @classmethod
-    def of(cls, q: np.ndarray) -> "QualityStats":
-        """Summarise qualities ``(m,)``."""
-        if len(q) == 0:
-            return cls(0, float("nan"), float("nan"), float("nan"), float("nan"))
-        return cls(
-            len(q), float(q.mean()), float(q.std()), float(q.min()), float(np.percentile(q, 1))
-        )
-
-    def meets(self, t: QualityThresholds) -> bool:
-        """Whether these statistics satisfy the thresholds."""
-        return self.mean >= t.mean and self.min >= t.min and self.p01 >= t.p01
-
-    def __str__(self) -> str:
-        return f"mean {self.mean:.3f}, min {self.min:.3f}, p01 {self.p01:.3f} (n = {self.n})"
+        """Formula of the quality measure in use."""
+        return self.thresholds.formula
 
 
 @dataclass(frozen=True)
@@ -295,7 +233,8 @@ class MeshResult:
     Attributes
     ----------
     mesh : TetMesh
-        Labels per :data:`~cimodel.volume.mesh.LABEL_NAMES`; only labels present are named.
+        Labels and their names from the soup (:attr:`SurfaceSoup.label_names`); only
+        labels present are named.
     report : MeshReport
     soup : SurfaceSoup
         The surfaces (interfaces) of the model; its triangles are faces of the mesh.
@@ -471,8 +410,6 @@ def _no_address_randomisation() -> None:
     personality ADDR_NO_RANDOMIZE), so that large allocations land at the same addresses in
     every run and HXT's pointer-dependent choices repeat. Ignored where not permitted."""
     try:
-        import ctypes
-
         libc = ctypes.CDLL(None, use_errno=True)
         cur = libc.personality(0xFFFFFFFF)
         if cur != -1:
@@ -511,22 +448,11 @@ def _fill_isolated(task: Mapping) -> dict:
     the calling process, which imported them first) wrote, and the child never changes it.
     Compiling only cimodel's modules costs about 0.05 s; compiling everything cost 0.45-0.7 s.
     """
-    import os
-    import pickle
-    import subprocess
-    import sys
-    import tempfile
-
     env = {"PYTHONHASHSEED": "0", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
            "MKL_NUM_THREADS": "1", "LC_ALL": "C"}
     for k in ("PATH", "LD_LIBRARY_PATH", "PYTHONPATH"):
         if k in os.environ:
             env[k] = os.environ[k]
-    q = task["options"].quality
-    if q is not None and not str(getattr(q, "__module__", "")).startswith("cimodel."):
-        # A caller's own quality function may not be importable in a fresh process.
-        logger.debug("meshing in this process: quality function %r is not cimodel's", q)
-        return fill_volumes(task)
     try:
         payload = pickle.dumps(dict(task), protocol=pickle.HIGHEST_PROTOCOL)
     except (pickle.PicklingError, AttributeError, TypeError) as exc:
@@ -628,12 +554,12 @@ def mesh_soup(soup: SurfaceSoup, options: MeshingOptions | None = None) -> MeshR
         raise MeshingError(f"gmsh produced no tetrahedra for bodies {empty}")
     q = qfun(points, tets)
     present = sorted(set(labels.tolist()))
-    mesh = TetMesh(points, tets, labels, {k: LABEL_NAMES[k] for k in present})
+    mesh = TetMesh(points, tets, labels, {k: soup.label_names[k] for k in present})
     vols = mesh.volumes
     enclosed = soup.label_volumes()
     label_tets, label_volume, enclosed_volume, volume_error, label_quality = {}, {}, {}, {}, {}
     for lab in present:
-        name = LABEL_NAMES[lab]
+        name = mesh.label_names[lab]
         sel = mesh.labels == lab
         label_tets[name] = int(sel.sum())
         label_volume[name] = float(vols[sel].sum())

@@ -25,8 +25,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .._validation import as_faces, as_points, check_range
 from ..errors import ConfigError, QualityError
+from ..geometry.quality import QualityStats, QualityThresholds, tetrahedron_quality
 from .mesh import TetMesh
 
 __all__ = [
@@ -40,83 +40,6 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
-
-#: The constant of eq. 6, :math:`3^{7/4}`, which makes the regular tetrahedron score 1.
-_Q_SCALE = 3.0**1.75
-
-#: Tetrahedra with sum A_i² <= this times (sum of squared edge lengths)² are degenerate.
-_DEGENERATE = 1e-12
-
-
-def tetrahedron_quality(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    """Quality :math:`Q_\\text{tet}` (eq. 6 of Mangado et al.) of every tetrahedron.
-
-    Parameters
-    ----------
-    points : (n, 3) float, mm
-        Node coordinates.
-    tets : (m, 4) int
-        0-based node indices of each tetrahedron.
-
-    Returns
-    -------
-    (m,) float64
-        :math:`Q = 3^{7/4} V / (\\sum_i A_i^2)^{3/4}` (eq. 6): 1 for a regular tetrahedron,
-        0 for a flat or collapsed one, negative for an inverted one (signed :math:`V`).
-        Dimensionless, so invariant to scaling, rotation and translation. Tetrahedra whose
-        nodes lie on a line to within about 1e-6 of their size get exactly 0, since their
-        face areas are lost in rounding.
-
-    Raises
-    ------
-    ConfigError
-        If ``points`` is not ``(n, 3)`` finite or ``tets`` not ``(m, 4)`` valid indices.
-
-    Notes
-    -----
-    With edge vectors :math:`e_1 = b - a`, :math:`e_2 = c - a`, :math:`e_3 = d - a` the face
-    normals (twice the area vectors) are :math:`e_1 \\times e_2`, :math:`e_1 \\times e_3`,
-    :math:`e_2 \\times e_3` and, for the face opposite :math:`a`,
-    :math:`(c - b) \\times (d - b) = e_1 \\times e_2 - e_1 \\times e_3 + e_2 \\times e_3`;
-    :math:`6V = e_1 \\cdot (e_2 \\times e_3)`.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> corner = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
-    >>> float(tetrahedron_quality(corner, np.array([[0, 1, 2, 3]]))[0])  # 2**-0.25
-    0.8408964152537145
-    """
-    pts = as_points(points, "points")
-    cells = as_faces(tets, "tets", n_points=len(pts), k=4)
-    if len(cells) == 0:
-        return np.zeros(0, dtype=np.float64)
-    a = pts[cells[:, 0]]
-    e1 = pts[cells[:, 1]] - a
-    e2 = pts[cells[:, 2]] - a
-    e3 = pts[cells[:, 3]] - a
-    n12 = np.cross(e1, e2)
-    n13 = np.cross(e1, e3)
-    n23 = np.cross(e2, e3)
-    n_opp = n12 - n13 + n23
-    volume = np.einsum("ij,ij->i", e1, n23) / 6.0
-    # sum_i A_i^2 with A_i = |n_i| / 2
-    sum_a2 = 0.25 * (
-        np.einsum("ij,ij->i", n12, n12)
-        + np.einsum("ij,ij->i", n13, n13)
-        + np.einsum("ij,ij->i", n23, n23)
-        + np.einsum("ij,ij->i", n_opp, n_opp)
-    )
-    # Sum of the six squared edge lengths: |e1|²+|e2|²+|e3|²+|e2-e1|²+|e3-e1|²+|e3-e2|².
-    d11, d22, d33 = (np.einsum("ij,ij->i", e, e) for e in (e1, e2, e3))
-    d12, d13, d23 = (np.einsum("ij,ij->i", a_, b_) for a_, b_ in ((e1, e2), (e1, e3), (e2, e3)))
-    sum_l2 = 3.0 * (d11 + d22 + d33) - 2.0 * (d12 + d13 + d23)
-    q = np.zeros(len(cells), dtype=np.float64)
-    # Degenerate (all nodes on a line or in one point): the face areas are then rounding
-    # noise and Q would be too; their true |Q| is below ~1e-3 and they get 0.
-    ok = sum_a2 > _DEGENERATE * sum_l2**2
-    q[ok] = _Q_SCALE * volume[ok] / sum_a2[ok] ** 0.75  # eq. (6)
-    return np.clip(q, -1.0, 1.0, out=q)  # |Q| <= 1 exactly; remove rounding overshoot
 
 
 def tet_quality(mesh: TetMesh) -> np.ndarray:
@@ -161,11 +84,6 @@ class LabelQuality:
     std: float
     min: float
     p01: float
-
-
-def _stats(q: np.ndarray) -> tuple[float, float, float, float]:
-    # 1st percentile with numpy's default linear interpolation between order statistics.
-    return float(q.mean()), float(q.std()), float(q.min()), float(np.percentile(q, 1.0))
 
 
 @dataclass(frozen=True)
@@ -271,27 +189,27 @@ def quality_report(mesh: TetMesh, *, bins: int = 20) -> QualityReport:
     q = tet_quality(mesh)
     if q.size == 0:
         raise ConfigError("mesh: expected at least one tetrahedron, got 0")
-    mean, std, qmin, p01 = _stats(q)
+    total = QualityStats.of(q)
     hist, edges = np.histogram(np.clip(q, 0.0, 1.0), bins=int(bins), range=(0.0, 1.0))
     per_label: dict[int, LabelQuality] = {}
     for lab in np.unique(mesh.labels).tolist():
         ql = q[mesh.labels == lab]
-        m, s, mn, p = _stats(ql)
+        st = QualityStats.of(ql)
         per_label[int(lab)] = LabelQuality(
             label=int(lab),
             name=mesh.label_names[lab],
-            n_tets=int(ql.size),
-            mean=m,
-            std=s,
-            min=mn,
-            p01=p,
+            n_tets=st.n,
+            mean=st.mean,
+            std=st.std,
+            min=st.min,
+            p01=st.p01,
         )
     report = QualityReport(
         n_tets=int(q.size),
-        mean=mean,
-        std=std,
-        min=qmin,
-        p01=p01,
+        mean=total.mean,
+        std=total.std,
+        min=total.min,
+        p01=total.p01,
         n_inverted=int(np.count_nonzero(q < 0.0)),
         histogram=hist,
         bin_edges=edges,
@@ -303,32 +221,6 @@ def quality_report(mesh: TetMesh, *, bins: int = 20) -> QualityReport:
     return report
 
 
-@dataclass(frozen=True)
-class QualityThresholds:
-    """Acceptance limits on :math:`Q_\\text{tet}` (eq. 6), checked by :func:`check_quality`.
-
-    Parameters
-    ----------
-    mean : float
-        Lowest acceptable mean quality, in [0, 1]. Default 0.8: the mean the paper reports
-        for its final models (0.8 ± 0.15, section 3).
-    min : float
-        Lowest acceptable quality of any single tetrahedron, in [0, 1]. Default 0.1: below
-        this an element is close to a sliver and spoils the conditioning of the FE system.
-    p01 : float
-        Lowest acceptable 1st percentile, in [0, 1]. Default 0.4: at most 1 % of the
-        elements may be worse, so a few bad elements pass but a bad region does not.
-    """
-
-    mean: float = 0.8
-    min: float = 0.1
-    p01: float = 0.4
-
-    def __post_init__(self) -> None:
-        for name in ("mean", "min", "p01"):
-            object.__setattr__(self, name, check_range(getattr(self, name), name, 0.0, 1.0))
-
-
 def check_quality(report: QualityReport, thresholds: QualityThresholds | None = None) -> None:
     """Raise if ``report`` misses any of ``thresholds``.
 
@@ -337,7 +229,8 @@ def check_quality(report: QualityReport, thresholds: QualityThresholds | None = 
     report : QualityReport
         From :func:`quality_report`.
     thresholds : QualityThresholds, optional
-        The limits; the defaults of :class:`QualityThresholds` if omitted.
+        The limits, of the measure ``"q_tet"``; the defaults of :class:`QualityThresholds`
+        if omitted.
 
     Raises
     ------
@@ -350,6 +243,10 @@ def check_quality(report: QualityReport, thresholds: QualityThresholds | None = 
     th = QualityThresholds() if thresholds is None else thresholds
     if not isinstance(th, QualityThresholds):
         raise TypeError(f"thresholds: expected QualityThresholds, got {type(th).__name__}")
+    if th.measure != "q_tet":
+        raise ConfigError(
+            f"thresholds.measure: expected 'q_tet' (the report is of eq. 6), got {th.measure!r}"
+        )
     failed = [
         f"{name} {value:.4g} < {limit:.4g}"
         for name, value, limit in (

@@ -1,0 +1,110 @@
+"""A labelled tetrahedral mesh as a frozen dataclass of plain arrays, with cached measures.
+
+In the style of scikit-fem's ``MeshTet``: node coordinates and 0-based tetrahedra, read-only;
+volumes, quality (eq. 6) and the facet topology are computed once, on first use. The label
+names are data the mesh carries (the model's bodies), not a constant of this module.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from types import MappingProxyType
+from typing import Mapping
+
+import numpy as np
+
+from .._validation import as_faces, as_points
+from ..errors import ConfigError
+from .quality import tet_volumes, tetrahedron_quality
+
+__all__ = ["TetMesh"]
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, repr=False, eq=False)
+class TetMesh:
+    """A tetrahedral mesh with one integer label per tetrahedron.
+
+    Attributes
+    ----------
+    points : (n, 3) float64, mm
+    tets : (m, 4) int64
+        0-based node indices, positively oriented (volume > 0).
+    labels : (m,) int32
+        Body id of each tetrahedron.
+    label_names : Mapping[int, str]
+        Name of every id that occurs in ``labels`` (data of the model, for example
+        ``{1: "bone", 2: "cochlea", 3: "silicone", 4: "contact_1", ...}`` from the
+        electrode design's channels).
+    """
+
+    points: np.ndarray
+    tets: np.ndarray
+    labels: np.ndarray
+    label_names: Mapping[int, str]
+
+    def __post_init__(self) -> None:
+        pts = as_points(self.points, "points")
+        tets = as_faces(self.tets, "tets", n_points=len(pts), k=4)
+        labels = np.asarray(self.labels).astype(np.int32).ravel()
+        if labels.shape != (len(tets),):
+            raise ConfigError(
+                f"labels: expected shape ({len(tets)},) (one per tetrahedron), got {labels.shape}"
+            )
+        names = {int(k): str(v) for k, v in dict(self.label_names).items()}
+        missing = sorted(set(np.unique(labels).tolist()) - set(names))
+        if missing:
+            raise ConfigError(f"label_names: no name given for label ids {missing}")
+        for a in (pts, tets, labels):
+            a.setflags(write=False)
+        object.__setattr__(self, "points", pts)
+        object.__setattr__(self, "tets", tets)
+        object.__setattr__(self, "labels", labels)
+        object.__setattr__(self, "label_names", MappingProxyType(names))
+
+    def __repr__(self) -> str:
+        return f"TetMesh(points={len(self.points)}, tets={len(self.tets)}, labels={sorted(set(self.labels.tolist()))})"
+
+    @cached_property
+    def volumes(self) -> np.ndarray:
+        """Signed volume of every tetrahedron ``(m,)`` mm³ (cached, read-only)."""
+        return _frozen(tet_volumes(self.points, self.tets))
+
+    @cached_property
+    def quality(self) -> np.ndarray:
+        """:math:`Q_\\text{tet}` (eq. 6) of every tetrahedron ``(m,)`` (cached, read-only)."""
+        return _frozen(tetrahedron_quality(self.points, self.tets))
+
+    @cached_property
+    def _facets(self) -> tuple[np.ndarray, np.ndarray]:
+        f = np.sort(self.tets[:, [1, 2, 3, 0, 2, 3, 0, 1, 3, 0, 1, 2]].reshape(-1, 3), axis=1)
+        uniq, inv, counts = np.unique(f, axis=0, return_inverse=True, return_counts=True)
+        return _frozen(uniq), _frozen(counts), _frozen(inv.reshape(-1, 4))
+
+    @property
+    def facets(self) -> np.ndarray:
+        """Every triangular facet once ``(f, 3)`` int64, vertex indices sorted."""
+        return self._facets[0]
+
+    @property
+    def boundary_facets(self) -> np.ndarray:
+        """Indices into :attr:`facets` of the facets of only one tetrahedron ``(b,)``."""
+        return np.flatnonzero(self._facets[1] == 1)
+
+    @property
+    def t2f(self) -> np.ndarray:
+        """Index into :attr:`facets` of the facet opposite each node of each tet ``(m, 4)``."""
+        return self._facets[2]
+
+    def labelled(self, label: int) -> np.ndarray:
+        """Indices of the tetrahedra with this label ``(k,)``."""
+        return np.flatnonzero(self.labels == label)
+
+    def label_volume(self, label: int) -> float:
+        """Total volume (mm³) of the tetrahedra with this label."""
+        return float(self.volumes[self.labels == label].sum())
