@@ -77,51 +77,120 @@ class CutElectrode:
     n_snapped: int
 
 
-def cut_electrode(
-    el: ElectrodeSurface,
-    rw: RoundWindow,
-    ring_xyz: np.ndarray,
-    opt: SoupOptions,
-) -> CutElectrode:
-    """Remove the extra-cochlear part of the array at the round-window plane.
+@dataclass(frozen=True)
+class _PlaneFrame:
+    """The round-window plane with its ring in in-plane coordinates.
 
-    Only the part connected to a crossing of the plane *inside* the round-window ring is
-    removed (a bounded half-space cut).
+    Attributes
+    ----------
+    point : (3,) float, mm
+        A point of the plane (the centroid of the round-window region).
+    normal : (3,) float
+        Outward unit normal of the plane.
+    basis : (2, 3) float
+        Orthonormal in-plane axes (:func:`~cimodel.geometry.planar.plane_basis`).
+    ring2 : (r, 2) float, mm
+        The round-window ring, projected onto the plane, in ``basis`` coordinates.
     """
-    pts = el.points.copy()
-    faces, bodies = el.faces, el.face_bodies.copy()
-    n = len(pts)
-    d = (pts - rw.point) @ rw.normal
-    edges, _, _ = unique_edges(faces)
-    basis = plane_basis(rw.normal)
-    ring2 = (ring_xyz - rw.point) @ basis.T
 
-    def crossings(dd: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Edges from a vertex in ``pos`` to a vertex with d <= 0, and where they cross."""
-        u, v = edges[:, 0], edges[:, 1]
-        sel = (pos[u] & (dd[v] <= 0)) | (pos[v] & (dd[u] <= 0))
-        e = edges[sel]
-        du, dv = dd[e[:, 0]], dd[e[:, 1]]
-        t = du / np.where(du - dv == 0, 1.0, du - dv)
-        x = pts[e[:, 0]] + t[:, None] * (pts[e[:, 1]] - pts[e[:, 0]])
-        inside = points_in_polygon((x - rw.point) @ basis.T, ring2)
-        return e, inside
+    point: np.ndarray
+    normal: np.ndarray
+    basis: np.ndarray
+    ring2: np.ndarray
 
-    e_cross, in_ring = crossings(d, d > 0)
-    if not np.any(in_ring):
-        return CutElectrode(pts, faces, bodies, [], (), False, 0)
-    if rw.deviation > opt.plane_tolerance:
-        raise MeshingError(
-            f"cochlea: the 'round_window' region must be flat to cut the array there: its "
-            f"vertices deviate up to {rw.deviation:.3g} mm from their plane, expected <= "
-            f"plane_tolerance = {opt.plane_tolerance} mm"
-        )
+    def in_ring(self, x: np.ndarray) -> np.ndarray:
+        """Whether points of the plane lie inside the ring.
+
+        Parameters
+        ----------
+        x : (k, 3) float, mm
+            Points on (or near) the plane.
+
+        Returns
+        -------
+        (k,) bool
+        """
+        return points_in_polygon((x - self.point) @ self.basis.T, self.ring2)
+
+
+def _plane_crossings(
+    pts: np.ndarray, edges: np.ndarray, d: np.ndarray, frame: _PlaneFrame
+) -> tuple[np.ndarray, np.ndarray]:
+    """Edges from a vertex in front of the plane to one on or behind it, and where they cross.
+
+    Parameters
+    ----------
+    pts : (n, 3) float, mm
+        Array vertices.
+    edges : (e, 2) int
+        Unique edges of the array surface.
+    d : (n,) float, mm
+        Signed distance of every vertex from the plane (> 0: outside the cochlea).
+    frame : _PlaneFrame
+
+    Returns
+    -------
+    crossing : (c, 2) int
+        The edges with one vertex at ``d > 0`` and the other at ``d <= 0``.
+    in_ring : (c,) bool
+        Whether the edge crosses the plane inside the round-window ring.
+    """
+    pos = d > 0
+    u, v = edges[:, 0], edges[:, 1]
+    sel = (pos[u] & (d[v] <= 0)) | (pos[v] & (d[u] <= 0))
+    e = edges[sel]
+    du, dv = d[e[:, 0]], d[e[:, 1]]
+    t = du / np.where(du - dv == 0, 1.0, du - dv)
+    x = pts[e[:, 0]] + t[:, None] * (pts[e[:, 1]] - pts[e[:, 0]])
+    return e, frame.in_ring(x)
+
+
+def _exit_neighbourhood(
+    pts: np.ndarray,
+    edges: np.ndarray,
+    d: np.ndarray,
+    e_cross: np.ndarray,
+    in_ring: np.ndarray,
+    opt: SoupOptions,
+) -> tuple[np.ndarray, float]:
+    """The part of the array around its exit through the round window.
+
+    The neighbourhood is every connected component of ``{d > -reach}`` that touches a
+    crossing of the plane inside the ring, ``reach`` the larger of the snapping distance
+    and the contact clearance.
+
+    Parameters
+    ----------
+    pts : (n, 3) float, mm
+        Array vertices.
+    edges : (e, 2) int
+        Unique edges of the array surface.
+    d : (n,) float, mm
+        Signed distance of every vertex from the plane.
+    e_cross : (c, 2) int
+        Edges crossing the plane (:func:`_plane_crossings`).
+    in_ring : (c,) bool
+        Whether each crossing lies inside the round-window ring.
+    opt : SoupOptions
+        ``snap_fraction`` and ``contact_clearance``.
+
+    Returns
+    -------
+    near : (n,) bool
+        Vertices of the neighbourhood.
+    snap : float, mm
+        Snapping distance: ``snap_fraction`` times the median length of the crossing edges.
+
+    Raises
+    ------
+    MeshingError
+        If the neighbourhood also crosses the plane outside the ring.
+    """
     seg = pts[e_cross[in_ring, 0]] - pts[e_cross[in_ring, 1]]
     h = float(np.median(np.linalg.norm(seg, axis=1)))
     snap = opt.snap_fraction * h
     reach = max(snap, opt.contact_clearance)
-    # neighbourhood of the exit: components of {d > -reach} touching an in-ring crossing
-    comp = vertex_components(n, edges, d > -reach)
+    comp = vertex_components(len(pts), edges, d > -reach)
     seeds = np.unique(e_cross[in_ring].ravel())
     seeds = seeds[d[seeds] > 0]
     exit_comps = np.unique(comp[seeds])
@@ -133,13 +202,33 @@ def cut_electrode(
             "electrode: the array crosses the round-window plane partly outside the "
             f"round window ({int(bad.sum())} edges): it pierces the cochlear wall at the base"
         )
-    # snap near-plane vertices of the neighbourhood onto the plane
-    to_snap = near & (np.abs(d) < snap)
-    pts[to_snap] -= d[to_snap, None] * rw.normal
-    d[to_snap] = 0.0
-    outside = near & (d > 0)
-    # contacts in the neighbourhood and closer than the clearance are merged into silicone
-    touch = near & (d > -opt.contact_clearance)
+    return near, snap
+
+
+def _merge_close_contacts(
+    faces: np.ndarray,
+    bodies: np.ndarray,
+    touch: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Merge the contacts that touch the cut zone into the silicone.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        Array triangles.
+    bodies : (m, 2) int
+        Electrode body ids on either side of every triangle; changed in place.
+    touch : (n,) bool
+        Vertices of the exit neighbourhood closer to the plane than the contact clearance.
+
+    Returns
+    -------
+    faces : (m', 3) int
+        The triangles, without those that now separate silicone from silicone.
+    bodies : (m', 2) int
+    removed : list of int
+        Zero-based indices of the merged contacts, ascending.
+    """
     fb_touch = touch[faces].any(axis=1)
     removed = sorted({int(b) - 1 for b in np.unique(bodies[fb_touch]) if b >= 2})
     if removed:
@@ -147,7 +236,42 @@ def cut_electrode(
             bodies[bodies == k + 1] = SILICONE_BODY
         internal = bodies[:, 0] == bodies[:, 1]
         faces, bodies = faces[~internal], bodies[~internal]
-    # classify corners: +1 outside (to remove), 0 on the plane, -1 kept
+    return faces, bodies, removed
+
+
+def _classify_faces(
+    faces: np.ndarray, bodies: np.ndarray, near: np.ndarray, d: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Classify the array triangles against the plane, after snapping.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        Array triangles.
+    bodies : (m, 2) int
+        Electrode body ids on either side of every triangle.
+    near : (n,) bool
+        Vertices of the exit neighbourhood.
+    d : (n,) float, mm
+        Signed distance from the plane, 0 for the snapped vertices.
+
+    Returns
+    -------
+    st : (m, 3) int
+        State of every corner: +1 outside (to remove), 0 on the plane, -1 kept.
+    drop : (m,) bool
+        Triangles entirely outside (no kept corner).
+    clip : (m,) bool
+        Triangles with corners on both sides, to be clipped.
+
+    Raises
+    ------
+    RoundWindowPlaneError
+        If a triangle of the neighbourhood lies in the plane.
+    MeshingError
+        If a triangle that is removed or clipped is not silicone | outside.
+    """
+    outside = near & (d > 0)
     state = np.where(outside, 1, np.where(near & (d == 0), 0, -1))
     st = state[faces]
     has_out = (st == 1).any(axis=1)
@@ -162,8 +286,38 @@ def cut_electrode(
     clip = has_out & has_in
     if np.any(bodies[drop | clip] != [SILICONE_BODY, OUTSIDE]):
         raise MeshingError("electrode: a non-silicone triangle reaches the round-window cut")
-    keep_faces = [faces[~(drop | clip)]]
-    keep_bodies = [bodies[~(drop | clip)]]
+    return st, drop, clip
+
+
+def _clip_polygons(
+    faces: np.ndarray, st: np.ndarray, pts: np.ndarray, d: np.ndarray, frame: _PlaneFrame
+) -> tuple[list[list[int]], np.ndarray]:
+    """Clip straddling triangles at the plane, keeping their inner part.
+
+    Every crossed edge gets one new vertex, shared by the two triangles beside it, placed
+    by linear interpolation of ``d`` and projected onto the plane.
+
+    Parameters
+    ----------
+    faces : (k, 3) int
+        The triangles to clip.
+    st : (k, 3) int
+        Their corner states (:func:`_classify_faces`).
+    pts : (n, 3) float, mm
+        Array vertices, after snapping.
+    d : (n,) float, mm
+        Signed distance from the plane, after snapping.
+    frame : _PlaneFrame
+
+    Returns
+    -------
+    polygons : list of list of int
+        The kept part of every triangle (3 or 4 corners, in its order), indices into
+        ``points``.
+    points : (n + q, 3) float, mm
+        ``pts`` followed by the ``q`` new vertices on the plane.
+    """
+    n = len(pts)
     new_pts: list[np.ndarray] = []
     edge_point: dict[tuple[int, int], int] = {}
 
@@ -172,13 +326,13 @@ def cut_electrode(
         if key not in edge_point:
             di, dj = d[i], d[j]
             x = pts[i] + (di / (di - dj)) * (pts[j] - pts[i])
-            x -= ((x - rw.point) @ rw.normal) * rw.normal
+            x -= ((x - frame.point) @ frame.normal) * frame.normal
             edge_point[key] = n + len(new_pts)
             new_pts.append(x)
         return edge_point[key]
 
     clipped = []
-    for f, s in zip(faces[clip].tolist(), st[clip].tolist(), strict=True):
+    for f, s in zip(faces.tolist(), st.tolist(), strict=True):
         # rotate so that the corner list starts at a kept corner followed by the sequence
         r = s.index(-1)
         f = f[r:] + f[:r]
@@ -192,36 +346,149 @@ def cut_electrode(
             if sa * sb < 0:
                 poly.append(cut_point(a, b))
         clipped.append(poly)
-    all_pts = np.concatenate([pts, np.asarray(new_pts).reshape(-1, 3)])
+    return clipped, np.concatenate([pts, np.asarray(new_pts).reshape(-1, 3)])
+
+
+def _triangulate_polygons(polygons: list[list[int]], points: np.ndarray) -> list[list[int]]:
+    """Triangles of the clipped polygons; a quadrilateral is split along its better diagonal.
+
+    Parameters
+    ----------
+    polygons : list of list of int
+        Clipped triangles (:func:`_clip_polygons`), 3 or 4 corners each.
+    points : (p, 3) float, mm
+        Their vertices.
+
+    Returns
+    -------
+    list of [int, int, int]
+        The triangles, in the order of ``polygons``; of the two splits of a quadrilateral,
+        the one whose worse triangle has the larger mean ratio.
+    """
     tris = []
-    for poly in clipped:
+    for poly in polygons:
         if len(poly) == 3:
             tris.append(poly)
         elif len(poly) == 4:
             a, b, c, e = poly
             opt1 = [[a, b, c], [a, c, e]]
             opt2 = [[a, b, e], [b, c, e]]
-            q1 = triangle_mean_ratio(all_pts, np.asarray(opt1)).min()
-            q2 = triangle_mean_ratio(all_pts, np.asarray(opt2)).min()
+            q1 = triangle_mean_ratio(points, np.asarray(opt1)).min()
+            q2 = triangle_mean_ratio(points, np.asarray(opt2)).min()
             tris.extend(opt1 if q1 >= q2 else opt2)
         else:  # pragma: no cover - a clipped triangle has 3 or 4 corners
             raise MeshingError(f"electrode: clipping produced a {len(poly)}-gon")
+    return tris
+
+
+def _cut_loops(faces: np.ndarray, points: np.ndarray, frame: _PlaneFrame) -> list[np.ndarray]:
+    """The boundary loops of the cut array, checked to lie on the plane inside the ring.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        Triangles of the cut array.
+    points : (p, 3) float, mm
+        Its vertices.
+    frame : _PlaneFrame
+
+    Returns
+    -------
+    list of (l,) int
+        Every boundary loop, ordered vertex indices into ``points``.
+
+    Raises
+    ------
+    MeshingError
+        If a loop lies off the plane (the array surface was open) or leaves the ring.
+    """
+    e2, c2, _ = unique_edges(faces)
+    loops = edge_loops(e2[c2 == 1])
+    for loop in loops:
+        dev = np.abs((points[loop] - frame.point) @ frame.normal).max()
+        if dev > 1e-9 * max(1.0, float(np.abs(points).max())):
+            raise MeshingError(
+                "electrode: the array surface is open away from the round-window cut "
+                f"(a boundary loop lies {dev:.3g} mm off the plane)"
+            )
+        if not np.all(frame.in_ring(points[loop])):
+            raise MeshingError("electrode: the round-window cut of the array leaves the ring")
+    return loops
+
+
+def cut_electrode(
+    el: ElectrodeSurface,
+    rw: RoundWindow,
+    ring_xyz: np.ndarray,
+    opt: SoupOptions,
+) -> CutElectrode:
+    """Remove the extra-cochlear part of the array at the round-window plane.
+
+    Only the part connected to a crossing of the plane *inside* the round-window ring is
+    removed (a bounded half-space cut). Vertices of that part closer to the plane than
+    ``opt.snap_fraction`` times the crossing edge length are snapped onto it, contacts
+    closer than ``opt.contact_clearance`` are merged into the silicone, triangles outside
+    are dropped and those straddling the plane clipped exactly.
+
+    Parameters
+    ----------
+    el : ElectrodeSurface
+        The placed array.
+    rw : RoundWindow
+        The round-window plane (:func:`round_window_plane`).
+    ring_xyz : (r, 3) float, mm
+        The round-window ring, projected onto the plane.
+    opt : SoupOptions
+        ``plane_tolerance``, ``snap_fraction`` and ``contact_clearance``.
+
+    Returns
+    -------
+    CutElectrode
+        The kept array; ``cut`` is False (and the array unchanged) if it does not cross
+        the plane inside the ring.
+
+    Raises
+    ------
+    MeshingError
+        If the round-window region is not flat, the array crosses the plane outside the
+        ring, a non-silicone triangle reaches the cut or the cut leaves an open surface.
+    RoundWindowPlaneError
+        If a carrier triangle lies in the plane after snapping.
+    """
+    pts = el.points.copy()
+    faces, bodies = el.faces, el.face_bodies.copy()
+    d = (pts - rw.point) @ rw.normal
+    edges, _, _ = unique_edges(faces)
+    basis = plane_basis(rw.normal)
+    frame = _PlaneFrame(rw.point, rw.normal, basis, (ring_xyz - rw.point) @ basis.T)
+    e_cross, in_ring = _plane_crossings(pts, edges, d, frame)
+    if not np.any(in_ring):
+        return CutElectrode(pts, faces, bodies, [], (), False, 0)
+    if rw.deviation > opt.plane_tolerance:
+        raise MeshingError(
+            f"cochlea: the 'round_window' region must be flat to cut the array there: its "
+            f"vertices deviate up to {rw.deviation:.3g} mm from their plane, expected <= "
+            f"plane_tolerance = {opt.plane_tolerance} mm"
+        )
+    near, snap = _exit_neighbourhood(pts, edges, d, e_cross, in_ring, opt)
+    # snap near-plane vertices of the neighbourhood onto the plane
+    to_snap = near & (np.abs(d) < snap)
+    pts[to_snap] -= d[to_snap, None] * rw.normal
+    d[to_snap] = 0.0
+    # contacts in the neighbourhood and closer than the clearance are merged into silicone
+    touch = near & (d > -opt.contact_clearance)
+    faces, bodies, removed = _merge_close_contacts(faces, bodies, touch)
+    st, drop, clip = _classify_faces(faces, bodies, near, d)
+    keep_faces = [faces[~(drop | clip)]]
+    keep_bodies = [bodies[~(drop | clip)]]
+    clipped, all_pts = _clip_polygons(faces[clip], st[clip], pts, d, frame)
+    tris = _triangulate_polygons(clipped, all_pts)
     if tris:
         keep_faces.append(np.asarray(tris, dtype=np.int64))
         keep_bodies.append(np.tile([SILICONE_BODY, OUTSIDE], (len(tris), 1)))
     faces = np.concatenate(keep_faces)
     bodies = np.concatenate(keep_bodies)
-    e2, c2, _ = unique_edges(faces)
-    loops = edge_loops(e2[c2 == 1])
-    for loop in loops:
-        dev = np.abs((all_pts[loop] - rw.point) @ rw.normal).max()
-        if dev > 1e-9 * max(1.0, float(np.abs(all_pts).max())):
-            raise MeshingError(
-                "electrode: the array surface is open away from the round-window cut "
-                f"(a boundary loop lies {dev:.3g} mm off the plane)"
-            )
-        if not np.all(points_in_polygon((all_pts[loop] - rw.point) @ basis.T, ring2)):
-            raise MeshingError("electrode: the round-window cut of the array leaves the ring")
+    loops = _cut_loops(faces, all_pts, frame)
     logger.debug(
         "round-window cut: %d vertices snapped, %d triangles clipped, %d loops, removed "
         "contacts %s",

@@ -476,6 +476,178 @@ def _fill_isolated(task: Mapping) -> dict:
     return out
 
 
+@dataclass(frozen=True)
+class _LabelMeasures:
+    """Per-label counts, volumes and quality of a labelled mesh, keyed by label name.
+
+    Attributes
+    ----------
+    tets : dict of str to int
+        Number of tetrahedra.
+    volume : dict of str to float
+        Volume of the label's tetrahedra, mm³.
+    enclosed : dict of str to float
+        Volume enclosed by the label's surfaces, mm³.
+    error : dict of str to float
+        ``|volume / enclosed - 1|``.
+    quality : dict of str to QualityStats
+        Quality of the label's tetrahedra.
+    """
+
+    tets: dict[str, int]
+    volume: dict[str, float]
+    enclosed: dict[str, float]
+    error: dict[str, float]
+    quality: dict[str, QualityStats]
+
+
+def _meshing_task(soup: SurfaceSoup, opt: MeshingOptions) -> dict:
+    """The task for :func:`fill_volumes`: one oriented discrete patch per interface.
+
+    Parameters
+    ----------
+    soup : SurfaceSoup
+    opt : MeshingOptions
+
+    Returns
+    -------
+    dict
+        ``points`` (n, 3) float, mm; ``patches`` {tag: (key, faces (k, 3) int)}, every
+        patch oriented from body ``key[0]`` to ``key[1]``, tags from 1 in the order of the
+        sorted keys; ``shells`` {instance: [[tags], ...]}, the outer shell first;
+        ``instances`` (list of int); ``options``.
+    """
+    raw = soup.patches()
+    # patch tag -> (key, face indices); faces oriented so the normal goes key[0] -> key[1]
+    patches = {i + 1: (key, idx) for i, (key, idx) in enumerate(sorted(raw.items()))}
+    instances = soup.instances
+    shells = {inst: _shells(soup, patches, inst) for inst in instances}
+    patch_faces = {}
+    for tag, (key, idx) in patches.items():
+        f = soup.faces[idx].copy()
+        flip = soup.sides[idx, 0] != key[0]
+        f[flip] = f[flip][:, ::-1]
+        patch_faces[tag] = (key, f)
+    return {"points": soup.points, "patches": patch_faces, "shells": shells,
+            "instances": list(instances), "options": opt}
+
+
+def _labelled_mesh(
+    soup: SurfaceSoup,
+    points: np.ndarray,
+    tets: np.ndarray,
+    owner: np.ndarray,
+    qfun: Callable[[np.ndarray, np.ndarray], np.ndarray],
+) -> tuple[TetMesh, np.ndarray]:
+    """The labelled tetrahedral mesh from the mesher's output, and its quality.
+
+    Tetrahedra are reoriented to positive volume and unused nodes dropped.
+
+    Parameters
+    ----------
+    soup : SurfaceSoup
+        Body instances, their labels and label names.
+    points : (n, 3) float, mm
+        Mesh nodes.
+    tets : (t, 4) int
+        Tetrahedra; reoriented in place.
+    owner : (t,) int
+        Body instance (gmsh volume tag) of every tetrahedron.
+    qfun : callable
+        Tetrahedron quality measure ``qfun(points, tets) -> (t,) float``.
+
+    Returns
+    -------
+    mesh : TetMesh
+        Labels from ``soup.body_label``, names of the labels present.
+    q : (t,) float
+        Quality of every tetrahedron of ``mesh``.
+
+    Raises
+    ------
+    MeshingError
+        If a body of the soup got no tetrahedra.
+    """
+    # positive orientation (TetMesh convention)
+    vol = tet_volumes(points, tets)
+    neg = vol < 0
+    tets[neg] = tets[neg][:, [0, 2, 1, 3]]
+    used = np.zeros(len(points), dtype=bool)
+    used[tets.ravel()] = True
+    remap = np.cumsum(used) - 1
+    points, tets = points[used], remap[tets]
+    labels = (
+        np.asarray([soup.body_label[int(i)] for i in owner], dtype=np.int32)
+        if len(owner)
+        else np.zeros(0, np.int32)
+    )
+    empty = [inst for inst in soup.instances if not np.any(owner == inst)]
+    if empty:
+        raise MeshingError(f"gmsh produced no tetrahedra for bodies {empty}")
+    q = qfun(points, tets)
+    present = sorted(set(labels.tolist()))
+    return TetMesh(points, tets, labels, {k: soup.label_names[k] for k in present}), q
+
+
+def _label_measures(mesh: TetMesh, soup: SurfaceSoup, q: np.ndarray) -> _LabelMeasures:
+    """Count, volume, volume error and quality of every label of ``mesh``.
+
+    Parameters
+    ----------
+    mesh : TetMesh
+    soup : SurfaceSoup
+        Its surfaces give the enclosed volumes.
+    q : (t,) float
+        Quality of every tetrahedron of ``mesh``.
+
+    Returns
+    -------
+    _LabelMeasures
+        In the order of the labels present, ascending.
+    """
+    vols = mesh.volumes
+    enclosed = soup.label_volumes()
+    label_tets, label_volume, enclosed_volume, volume_error, label_quality = {}, {}, {}, {}, {}
+    for lab in sorted(set(mesh.labels.tolist())):
+        name = mesh.label_names[lab]
+        sel = mesh.labels == lab
+        label_tets[name] = int(sel.sum())
+        label_volume[name] = float(vols[sel].sum())
+        enclosed_volume[name] = float(enclosed[lab])
+        volume_error[name] = abs(label_volume[name] / enclosed_volume[name] - 1.0)
+        label_quality[name] = QualityStats.of(q[sel])
+    return _LabelMeasures(label_tets, label_volume, enclosed_volume, volume_error, label_quality)
+
+
+def _check_mesh(report: MeshReport, opt: MeshingOptions) -> None:
+    """The label volumes and the quality thresholds.
+
+    Raises
+    ------
+    MeshingError
+        If a label's tetrahedra miss its enclosed volume by more than
+        ``opt.volume_tolerance``.
+    QualityError
+        If the quality misses ``opt.thresholds``.
+    """
+    bad_vol = {
+        k: round(100 * v, 3) for k, v in report.volume_error.items() if v > opt.volume_tolerance
+    }
+    if bad_vol:
+        raise MeshingError(
+            f"label volumes (tets vs. enclosed by the surfaces) differ by more than "
+            f"{100 * opt.volume_tolerance} %: {bad_vol} % (a region was assigned wrongly)"
+        )
+    if not report.quality.meets(opt.thresholds):
+        t = opt.thresholds
+        raise QualityError(
+            f"tetrahedron quality ({opt.quality_name}) {report.quality} misses the thresholds "
+            f"mean >= {t.mean}, min >= {t.min}, p01 >= {t.p01} after the optimisers "
+            f"{list(report.optimizers_run)}; refine or remesh the input surfaces (the surface "
+            "triangles are kept, so their quality bounds the tetrahedra at the surfaces)"
+        )
+
+
 def mesh_soup(soup: SurfaceSoup, options: MeshingOptions | None = None) -> MeshResult:
     """Fill a surface soup with labelled tetrahedra.
 
@@ -516,67 +688,25 @@ def mesh_soup(soup: SurfaceSoup, options: MeshingOptions | None = None) -> MeshR
         raise ConfigError(f"options: expected MeshingOptions, got {type(opt).__name__}")
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
-    raw = soup.patches()
-    # patch tag -> (key, face indices); faces oriented so the normal goes key[0] -> key[1]
-    patches = {i + 1: (key, idx) for i, (key, idx) in enumerate(sorted(raw.items()))}
-    instances = soup.instances
-    shells = {inst: _shells(soup, patches, inst) for inst in instances}
-    patch_faces = {}
-    for tag, (key, idx) in patches.items():
-        f = soup.faces[idx].copy()
-        flip = soup.sides[idx, 0] != key[0]
-        f[flip] = f[flip][:, ::-1]
-        patch_faces[tag] = (key, f)
-    task = {"points": soup.points, "patches": patch_faces, "shells": shells,
-            "instances": list(instances), "options": opt}
-    qfun = opt.quality_function
+    task = _meshing_task(soup, opt)
     out = _fill_isolated(task) if opt.isolate else fill_volumes(task)
-    points, tets, owner = out["points"], out["tets"], out["owner"]
     passes, gmsh_version = out["passes"], out["gmsh_version"]
     timings.update(out["timings"])
 
     t0 = time.perf_counter()
-    # positive orientation (TetMesh convention)
-    vol = tet_volumes(points, tets)
-    neg = vol < 0
-    tets[neg] = tets[neg][:, [0, 2, 1, 3]]
-    used = np.zeros(len(points), dtype=bool)
-    used[tets.ravel()] = True
-    remap = np.cumsum(used) - 1
-    points, tets = points[used], remap[tets]
-    labels = (
-        np.asarray([soup.body_label[int(i)] for i in owner], dtype=np.int32)
-        if len(owner)
-        else np.zeros(0, np.int32)
-    )
-    empty = [inst for inst in instances if not np.any(owner == inst)]
-    if empty:
-        raise MeshingError(f"gmsh produced no tetrahedra for bodies {empty}")
-    q = qfun(points, tets)
-    present = sorted(set(labels.tolist()))
-    mesh = TetMesh(points, tets, labels, {k: soup.label_names[k] for k in present})
-    vols = mesh.volumes
-    enclosed = soup.label_volumes()
-    label_tets, label_volume, enclosed_volume, volume_error, label_quality = {}, {}, {}, {}, {}
-    for lab in present:
-        name = mesh.label_names[lab]
-        sel = mesh.labels == lab
-        label_tets[name] = int(sel.sum())
-        label_volume[name] = float(vols[sel].sum())
-        enclosed_volume[name] = float(enclosed[lab])
-        volume_error[name] = abs(label_volume[name] / enclosed_volume[name] - 1.0)
-        label_quality[name] = QualityStats.of(q[sel])
+    mesh, q = _labelled_mesh(soup, out["points"], out["tets"], out["owner"], opt.quality_function)
+    lm = _label_measures(mesh, soup, q)
     timings["finish"] = time.perf_counter() - t0
     timings["total"] = (
         time.perf_counter() - t_start + sum(v for k, v in soup.timings.items() if k == "total")
     )
     report = MeshReport(
-        label_tets=MappingProxyType(label_tets),
-        label_volume=MappingProxyType(label_volume),
-        enclosed_volume=MappingProxyType(enclosed_volume),
-        volume_error=MappingProxyType(volume_error),
+        label_tets=MappingProxyType(lm.tets),
+        label_volume=MappingProxyType(lm.volume),
+        enclosed_volume=MappingProxyType(lm.enclosed),
+        volume_error=MappingProxyType(lm.error),
         quality=QualityStats.of(q),
-        label_quality=MappingProxyType(label_quality),
+        label_quality=MappingProxyType(lm.quality),
         quality_measure=opt.quality_name,
         optimizers_run=tuple(passes),
         intersections=soup.intersections,
@@ -585,20 +715,7 @@ def mesh_soup(soup: SurfaceSoup, options: MeshingOptions | None = None) -> MeshR
         n_surface_triangles=len(soup.faces),
         timings=MappingProxyType({**{f"soup_{k}": v for k, v in soup.timings.items()}, **timings}),
     )
-    bad_vol = {k: round(100 * v, 3) for k, v in volume_error.items() if v > opt.volume_tolerance}
-    if bad_vol:
-        raise MeshingError(
-            f"label volumes (tets vs. enclosed by the surfaces) differ by more than "
-            f"{100 * opt.volume_tolerance} %: {bad_vol} % (a region was assigned wrongly)"
-        )
-    if not report.quality.meets(opt.thresholds):
-        t = opt.thresholds
-        raise QualityError(
-            f"tetrahedron quality ({opt.quality_name}) {report.quality} misses the thresholds "
-            f"mean >= {t.mean}, min >= {t.min}, p01 >= {t.p01} after the optimisers "
-            f"{list(passes)}; refine or remesh the input surfaces (the surface triangles are "
-            "kept, so their quality bounds the tetrahedra at the surfaces)"
-        )
+    _check_mesh(report, opt)
     logger.info("volume mesh (gmsh %s): %s", gmsh_version, report.summary())
     return MeshResult(mesh=mesh, report=report, soup=soup)
 

@@ -39,15 +39,22 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..errors import ConfigError, IntersectionError, MeshingError
 from ..geometry.intersections import IntersectionReport, find_intersections
-from ..geometry.surface import unique_edges, winding_numbers
+from ..geometry.surface import TriSurface, unique_edges, winding_numbers
 from ..geometry.topology import vertex_components
-from .cut import box_surface, cut_electrode, round_window_plane, triangulate_cap
+from .cut import (
+    CutElectrode,
+    RoundWindow,
+    box_surface,
+    cut_electrode,
+    round_window_plane,
+    triangulate_cap,
+)
 from .soup import (
     BONE,
     COCHLEA,
@@ -112,6 +119,358 @@ def _check_closed(soup_faces: np.ndarray, sides: np.ndarray, instances: list[int
             )
 
 
+@dataclass(frozen=True)
+class _CutStage:
+    """The inputs on the 2^-30 mm grid and the array cut at the round-window plane.
+
+    Attributes
+    ----------
+    cochlea : TriSurface
+        The cochlear lumen, its points on the grid.
+    electrode : ElectrodeSurface
+        The array, its points on the grid.
+    rw : RoundWindow
+        The round-window plane of ``cochlea``.
+    ring_xyz : (r, 3) float, mm
+        The round-window ring projected onto the plane, on the grid.
+    cut : CutElectrode
+        The kept array, its points on the grid.
+    """
+
+    cochlea: TriSurface
+    electrode: ElectrodeSurface
+    rw: RoundWindow
+    ring_xyz: np.ndarray
+    cut: CutElectrode
+
+
+@dataclass(frozen=True)
+class _Cap:
+    """The round-window cap: what replaces the round-window region of the cochlea.
+
+    Attributes
+    ----------
+    cochlea_points : (n_c, 3) float, mm
+        The cochlea's points, the ring moved onto the plane if the array was cut.
+    wall_mask : (f,) bool
+        Cochlea triangles kept (all but the round-window region if the array was cut).
+    points : (p, 3) float, mm
+        Nodes of the cap triangulation: the ring, every cut loop, then new nodes
+        (:func:`~cimodel.volume.cut.triangulate_cap`); empty if there is no cut.
+    triangles : list of (t, 3) int
+        The annulus, then one disk per cut loop, indices into ``points``.
+    n_loop_nodes : int
+        Number of nodes of all cut loops.
+    """
+
+    cochlea_points: np.ndarray
+    wall_mask: np.ndarray
+    points: np.ndarray
+    triangles: list[np.ndarray]
+    n_loop_nodes: int
+
+
+def _checked_options(model: ModelSurfaces, options: SoupOptions | None) -> SoupOptions:
+    """The options to use, after checking the kinds of both arguments.
+
+    Raises
+    ------
+    ConfigError
+        If ``model`` is not a :class:`ModelSurfaces` or ``options`` not a
+        :class:`SoupOptions` (or None).
+    """
+    if not isinstance(model, ModelSurfaces):
+        raise ConfigError(f"model: expected ModelSurfaces, got {type(model).__name__}")
+    opt = SoupOptions() if options is None else options
+    if not isinstance(opt, SoupOptions):
+        raise ConfigError(f"options: expected SoupOptions, got {type(opt).__name__}")
+    return opt
+
+
+def _grid_and_cut(model: ModelSurfaces, opt: SoupOptions) -> _CutStage:
+    """Round the inputs to the grid, find the round-window plane and cut the array there.
+
+    Parameters
+    ----------
+    model : ModelSurfaces
+    opt : SoupOptions
+
+    Returns
+    -------
+    _CutStage
+    """
+    # Inputs, the projected ring and the cut array on the 2^-30 mm grid (see on_grid): the
+    # cap triangulation amplifies a last-bit difference of its boundary to about 1e-6 mm.
+    cochlea = replace(model.cochlea, points=on_grid(model.cochlea.points))
+    el = replace(model.electrode, points=on_grid(model.electrode.points))
+    rw = round_window_plane(cochlea)
+    c_pts = cochlea.points
+    ring = rw.ring
+    ring_xyz = on_grid(c_pts[ring] - ((c_pts[ring] - rw.point) @ rw.normal)[:, None] * rw.normal)
+    cut = cut_electrode(el, rw, ring_xyz, opt)
+    cut = replace(cut, points=on_grid(cut.points))
+    return _CutStage(cochlea, el, rw, ring_xyz, cut)
+
+
+def _round_window_cap(stage: _CutStage) -> _Cap:
+    """Replace the round-window region by the cap annulus and the cut disks.
+
+    Parameters
+    ----------
+    stage : _CutStage
+
+    Returns
+    -------
+    _Cap
+        Without a cut: the cochlea unchanged and no cap triangles.
+    """
+    c_pts = stage.cochlea.points.copy()
+    wall_mask = np.ones(len(stage.cochlea.faces), dtype=bool)
+    cap_pts = np.zeros((0, 3))
+    cap_tris: list[np.ndarray] = []
+    n_loop_nodes = 0
+    cut = stage.cut
+    if cut.cut:
+        c_pts[stage.rw.ring] = stage.ring_xyz
+        wall_mask[stage.rw.faces] = False
+        cap_pts, cap_tris = triangulate_cap(stage.ring_xyz, [cut.points[lp] for lp in cut.loops])
+        n_loop_nodes = sum(len(lp) for lp in cut.loops)
+    return _Cap(c_pts, wall_mask, cap_pts, cap_tris, n_loop_nodes)
+
+
+def _cap_index(stage: _CutStage, cap: _Cap) -> np.ndarray:
+    """Soup vertex index of every cap node: ring -> cochlea, loops -> array, new -> appended.
+
+    Returns
+    -------
+    (p,) int
+        Indices into the merged points (cochlea, cut array, new cap nodes, box).
+    """
+    ring, cut = stage.rw.ring, stage.cut
+    n_c, n_e = len(cap.cochlea_points), len(cut.points)
+    n_loop_nodes = cap.n_loop_nodes
+    cap_index = np.zeros(len(cap.points), dtype=np.int64)
+    if cut.cut:
+        cap_index[: len(ring)] = ring
+        cap_index[len(ring) : len(ring) + n_loop_nodes] = n_c + np.concatenate(cut.loops)
+        cap_index[len(ring) + n_loop_nodes :] = (
+            n_c + n_e + np.arange(len(cap.points) - len(ring) - n_loop_nodes)
+        )
+    return cap_index
+
+
+def _merge_surfaces(
+    stage: _CutStage, cap: _Cap, opt: SoupOptions
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Merge cochlea, cut array, cap and bone box into one soup; drop unused vertices.
+
+    Parameters
+    ----------
+    stage : _CutStage
+    cap : _Cap
+    opt : SoupOptions
+        ``box_margin`` and ``bone_size`` (mm) of the bone box.
+
+    Returns
+    -------
+    points : (n, 3) float, mm
+        Used vertices: cochlea, array, new cap nodes, box (in that order), not yet on the
+        grid.
+    faces : (m, 3) int
+        Triangles, oriented from ``sides[:, 0]`` to ``sides[:, 1]``.
+    sides : (m, 2) int
+        Body instances on either side of every triangle (inside, outside).
+    """
+    cochlea, el, rw, cut = stage.cochlea, stage.electrode, stage.rw, stage.cut
+    ring, c_pts, wall_mask = rw.ring, cap.cochlea_points, cap.wall_mask
+    n_c = len(c_pts)
+    cap_index = _cap_index(stage, cap)
+    new_cap = cap.points[len(ring) + cap.n_loop_nodes :] if cut.cut else np.zeros((0, 3))
+    inner_pts = np.concatenate([c_pts, cut.points, new_cap])
+    used_inner = np.concatenate([cochlea.faces[wall_mask].ravel(), n_c + cut.faces.ravel()])
+    lo = inner_pts[np.unique(used_inner)].min(axis=0) - opt.box_margin
+    hi = inner_pts[np.unique(used_inner)].max(axis=0) + opt.box_margin
+    box_pts, box_tri = box_surface(lo, hi, opt.bone_size)
+    n_inner = len(inner_pts)
+    points = np.concatenate([inner_pts, box_pts])
+
+    el_map = np.zeros(2 + el.n_contacts, dtype=np.int64)
+    el_map[0], el_map[1] = COCHLEA, SILICONE
+    el_map[2:] = CONTACT_BASE + np.arange(1, el.n_contacts + 1)
+    faces_list = [cochlea.faces[wall_mask], n_c + cut.faces]
+    sides_list = [np.tile([COCHLEA, BONE], (int(wall_mask.sum()), 1)), el_map[cut.bodies]]
+    for i, tri in enumerate(cap.triangles):
+        f = _oriented_along(points, cap_index[tri], rw.normal)
+        faces_list.append(f)
+        sides_list.append(np.tile([COCHLEA if i == 0 else SILICONE, BONE], (len(f), 1)))
+    faces_list.append(n_inner + box_tri)
+    sides_list.append(np.tile([BONE, OUTSIDE], (len(box_tri), 1)))
+    faces = np.concatenate(faces_list)
+    sides = np.concatenate(sides_list)
+    # drop unused vertices (round-window interior, removed array part)
+    used = np.zeros(len(points), dtype=bool)
+    used[faces.ravel()] = True
+    remap = np.cumsum(used) - 1
+    return points[used], remap[faces], sides
+
+
+def _body_labels(
+    sides: np.ndarray, el: ElectrodeSurface
+) -> tuple[list[int], dict[int, int], tuple[int, ...]]:
+    """The bodies of the soup, their labels and the channels left without a contact.
+
+    Parameters
+    ----------
+    sides : (m, 2) int
+        Body instances on either side of every soup triangle.
+    el : ElectrodeSurface
+        The array before the cut (its ``contact_channel``).
+
+    Returns
+    -------
+    instances : list of int
+        Body instances present, ascending (``OUTSIDE`` excluded).
+    body_label : dict of int to int
+        Label of every instance: bone, cochlea and silicone keep theirs, a contact gets
+        ``3 + channel``.
+    removed_channels : tuple of int
+        Channels of the array without a contact left, ascending.
+
+    Raises
+    ------
+    MeshingError
+        If no contact is left.
+    """
+    instances = sorted(set(np.unique(sides).tolist()) - {OUTSIDE})
+    body_label = {}
+    for inst in instances:
+        if inst >= CONTACT_BASE:
+            body_label[inst] = 3 + int(el.contact_channel[inst - CONTACT_BASE - 1])
+        else:
+            body_label[inst] = inst
+    kept_channels = {v - 3 for k, v in body_label.items() if k >= CONTACT_BASE}
+    all_channels = set(el.contact_channel.tolist())
+    removed_channels = tuple(sorted(all_channels - kept_channels))
+    if not kept_channels:
+        raise MeshingError("electrode: no contact is left inside the cochlea after the cut")
+    return instances, body_label, removed_channels
+
+
+def _check_conforming(faces: np.ndarray) -> None:
+    """Every edge of the soup must be used by at least two triangles.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        Soup triangles.
+
+    Raises
+    ------
+    MeshingError
+        If an edge is used by one triangle only.
+    """
+    _, counts, _ = unique_edges(faces)
+    if np.any(counts < 2):
+        raise MeshingError(
+            f"soup: {int((counts < 2).sum())} edges are used by one triangle only: the "
+            "surfaces are not conforming (an interface is not shared, or a surface is open)"
+        )
+
+
+def _check_intersections(
+    points: np.ndarray, faces: np.ndarray, sides: np.ndarray
+) -> IntersectionReport:
+    """No two inner triangles of the soup that share no vertex may intersect.
+
+    Parameters
+    ----------
+    points : (n, 3) float, mm
+        Soup vertices.
+    faces : (m, 3) int
+        Soup triangles.
+    sides : (m, 2) int
+        Body instances on either side of every triangle; the box (``| outside``) is not
+        checked.
+
+    Returns
+    -------
+    IntersectionReport
+        Its ``pairs`` index ``faces``.
+
+    Raises
+    ------
+    IntersectionError
+        If triangles intersect; ``kinds`` counts the pairs per pair of interfaces.
+    """
+    inner_faces = np.flatnonzero(sides[:, 1] != OUTSIDE)
+    report = find_intersections(points, faces[inner_faces])
+    report = IntersectionReport(
+        report.n_triangles, report.n_candidates, inner_faces[report.pairs], report.seconds
+    )
+    if not report.ok:
+        kinds: dict[str, int] = {}
+        for pair in report.pairs.tolist():
+            names = sorted("|".join(body_name(b) for b in sides[f]) for f in pair)
+            key = " x ".join(names) if names[0] != names[1] else f"{names[0]} (itself)"
+            kinds[key] = kinds.get(key, 0) + 1
+        ranked = sorted(kinds.items(), key=lambda kv: (-kv[1], kv[0]))
+        text = ", ".join(f"{k}: {v}" for k, v in ranked[:6])
+        where = points[faces[report.pairs[0, 0]]].mean(axis=0)
+        raise IntersectionError(
+            f"soup: {len(report.pairs)} pairs of triangles intersect ({text}"
+            f"{', ...' if len(ranked) > 6 else ''}), the first near "
+            f"({where[0]:.3f}, {where[1]:.3f}, {where[2]:.3f}) mm; the input surfaces must "
+            "neither cross each other nor themselves",
+            kinds=kinds,
+        )
+    return report
+
+
+def _check_containment(stage: _CutStage) -> None:
+    """The cut array must lie inside the cochlea: test the deepest vertex of every part.
+
+    Parameters
+    ----------
+    stage : _CutStage
+
+    Raises
+    ------
+    MeshingError
+        If the winding number of the cochlea at the deepest vertex of a connected part of
+        the array is below 0.5.
+    """
+    cut, rw, cochlea = stage.cut, stage.rw, stage.cochlea
+    e_edges, _, _ = unique_edges(cut.faces)
+    used = np.zeros(len(cut.points), dtype=bool)
+    used[cut.faces.ravel()] = True
+    comp = vertex_components(len(cut.points), e_edges, used)
+    depth = (cut.points - rw.point) @ rw.normal
+    queries = []
+    for cid in np.unique(comp[comp >= 0]):
+        members = np.flatnonzero(comp == cid)
+        queries.append(cut.points[members[np.argmin(depth[members])]])
+    wn = winding_numbers(cochlea.points, cochlea.faces, np.asarray(queries))
+    if np.any(wn < 0.5):
+        raise MeshingError(
+            f"electrode: {int((wn < 0.5).sum())} of {len(wn)} connected parts of the array "
+            f"lie outside the cochlea (winding numbers {np.round(wn, 3).tolist()})"
+        )
+
+
+def _check_enclosed_volumes(soup: SurfaceSoup) -> None:
+    """Every body must enclose a positive volume (its boundary oriented outward).
+
+    Raises
+    ------
+    MeshingError
+        If a body's enclosed volume is zero or negative.
+    """
+    vols = soup.enclosed_volumes()
+    bad = {body_name(k): round(v, 6) for k, v in vols.items() if v <= 0}
+    if bad:
+        raise MeshingError(f"soup: bodies with non-positive enclosed volume {bad} (inverted?)")
+
+
 def build_surface_soup(model: ModelSurfaces, options: SoupOptions | None = None) -> SurfaceSoup:
     """Build the closed, conforming, labelled triangle soup of the implanted cochlea.
 
@@ -150,144 +509,38 @@ def build_surface_soup(model: ModelSurfaces, options: SoupOptions | None = None)
     The soup's coordinates are rounded to a binary grid of 2^-30 mm (about 1e-9 mm), so the
     same inputs give the same soup, bit for bit, in any process (see the comment there).
     """
-    if not isinstance(model, ModelSurfaces):
-        raise ConfigError(f"model: expected ModelSurfaces, got {type(model).__name__}")
-    opt = SoupOptions() if options is None else options
-    if not isinstance(opt, SoupOptions):
-        raise ConfigError(f"options: expected SoupOptions, got {type(opt).__name__}")
+    opt = _checked_options(model, options)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    # Inputs, the projected ring and the cut array on the 2^-30 mm grid (see on_grid): the
-    # cap triangulation amplifies a last-bit difference of its boundary to about 1e-6 mm.
-    cochlea = replace(model.cochlea, points=on_grid(model.cochlea.points))
-    el = replace(model.electrode, points=on_grid(model.electrode.points))
-    rw = round_window_plane(cochlea)
-    c_pts = cochlea.points.copy()
-    ring = rw.ring
-    ring_xyz = on_grid(c_pts[ring] - ((c_pts[ring] - rw.point) @ rw.normal)[:, None] * rw.normal)
-    cut = cut_electrode(el, rw, ring_xyz, opt)
-    cut = replace(cut, points=on_grid(cut.points))
+    stage = _grid_and_cut(model, opt)
+    cut = stage.cut
     timings["cut"] = time.perf_counter() - t0
 
-    # cap: replace the round-window region by the annulus and the cut disks
     t2 = time.perf_counter()
-    wall_mask = np.ones(len(cochlea.faces), dtype=bool)
-    cap_pts = np.zeros((0, 3))
-    cap_tris: list[np.ndarray] = []
-    n_loop_nodes = 0
-    if cut.cut:
-        c_pts[ring] = ring_xyz
-        wall_mask[rw.faces] = False
-        cap_pts, cap_tris = triangulate_cap(ring_xyz, [cut.points[lp] for lp in cut.loops])
-        n_loop_nodes = sum(len(lp) for lp in cut.loops)
+    cap = _round_window_cap(stage)
     timings["cap"] = time.perf_counter() - t2
 
     # merge: cochlea | electrode | new cap nodes | box
     t3 = time.perf_counter()
-    n_c, n_e = len(c_pts), len(cut.points)
-    cap_index = np.zeros(len(cap_pts), dtype=np.int64)
-    if cut.cut:
-        cap_index[: len(ring)] = ring
-        cap_index[len(ring) : len(ring) + n_loop_nodes] = n_c + np.concatenate(cut.loops)
-        cap_index[len(ring) + n_loop_nodes :] = (
-            n_c + n_e + np.arange(len(cap_pts) - len(ring) - n_loop_nodes)
-        )
-    new_cap = cap_pts[len(ring) + n_loop_nodes :] if cut.cut else np.zeros((0, 3))
-    inner_pts = np.concatenate([c_pts, cut.points, new_cap])
-    used_inner = np.concatenate([cochlea.faces[wall_mask].ravel(), n_c + cut.faces.ravel()])
-    lo = inner_pts[np.unique(used_inner)].min(axis=0) - opt.box_margin
-    hi = inner_pts[np.unique(used_inner)].max(axis=0) + opt.box_margin
-    box_pts, box_tri = box_surface(lo, hi, opt.bone_size)
-    n_inner = len(inner_pts)
-    points = np.concatenate([inner_pts, box_pts])
-
-    el_map = np.zeros(2 + el.n_contacts, dtype=np.int64)
-    el_map[0], el_map[1] = COCHLEA, SILICONE
-    el_map[2:] = CONTACT_BASE + np.arange(1, el.n_contacts + 1)
-    faces_list = [cochlea.faces[wall_mask], n_c + cut.faces]
-    sides_list = [np.tile([COCHLEA, BONE], (int(wall_mask.sum()), 1)), el_map[cut.bodies]]
-    for i, tri in enumerate(cap_tris):
-        f = _oriented_along(points, cap_index[tri], rw.normal)
-        faces_list.append(f)
-        sides_list.append(np.tile([COCHLEA if i == 0 else SILICONE, BONE], (len(f), 1)))
-    faces_list.append(n_inner + box_tri)
-    sides_list.append(np.tile([BONE, OUTSIDE], (len(box_tri), 1)))
-    faces = np.concatenate(faces_list)
-    sides = np.concatenate(sides_list)
-    # drop unused vertices (round-window interior, removed array part)
-    used = np.zeros(len(points), dtype=bool)
-    used[faces.ravel()] = True
-    remap = np.cumsum(used) - 1
-    points, faces = points[used], remap[faces]
-
-    instances = sorted(set(np.unique(sides).tolist()) - {OUTSIDE})
-    body_label = {}
-    for inst in instances:
-        if inst >= CONTACT_BASE:
-            body_label[inst] = 3 + int(el.contact_channel[inst - CONTACT_BASE - 1])
-        else:
-            body_label[inst] = inst
-    kept_channels = {v - 3 for k, v in body_label.items() if k >= CONTACT_BASE}
-    all_channels = set(el.contact_channel.tolist())
-    removed_channels = tuple(sorted(all_channels - kept_channels))
-    if not kept_channels:
-        raise MeshingError("electrode: no contact is left inside the cochlea after the cut")
+    points, faces, sides = _merge_surfaces(stage, cap, opt)
+    instances, body_label, removed_channels = _body_labels(sides, stage.electrode)
     timings["merge"] = time.perf_counter() - t3
 
     points = on_grid(points)
 
     # checks: conformity, closed bodies, intersections
     t4 = time.perf_counter()
-    _, counts, _ = unique_edges(faces)
-    if np.any(counts < 2):
-        raise MeshingError(
-            f"soup: {int((counts < 2).sum())} edges are used by one triangle only: the "
-            "surfaces are not conforming (an interface is not shared, or a surface is open)"
-        )
+    _check_conforming(faces)
     _check_closed(faces, sides, instances)
     timings["topology_check"] = time.perf_counter() - t4
     report = None
     if opt.check_intersections:
-        inner_faces = np.flatnonzero(sides[:, 1] != OUTSIDE)
-        report = find_intersections(points, faces[inner_faces])
-        report = IntersectionReport(
-            report.n_triangles, report.n_candidates, inner_faces[report.pairs], report.seconds
-        )
+        report = _check_intersections(points, faces, sides)
         timings["intersection_check"] = report.seconds
-        if not report.ok:
-            kinds: dict[str, int] = {}
-            for pair in report.pairs.tolist():
-                names = sorted("|".join(body_name(b) for b in sides[f]) for f in pair)
-                key = " x ".join(names) if names[0] != names[1] else f"{names[0]} (itself)"
-                kinds[key] = kinds.get(key, 0) + 1
-            ranked = sorted(kinds.items(), key=lambda kv: (-kv[1], kv[0]))
-            text = ", ".join(f"{k}: {v}" for k, v in ranked[:6])
-            where = points[faces[report.pairs[0, 0]]].mean(axis=0)
-            raise IntersectionError(
-                f"soup: {len(report.pairs)} pairs of triangles intersect ({text}"
-                f"{', ...' if len(ranked) > 6 else ''}), the first near "
-                f"({where[0]:.3f}, {where[1]:.3f}, {where[2]:.3f}) mm; the input surfaces must "
-                "neither cross each other nor themselves",
-                kinds=kinds,
-            )
     # the array must lie inside the cochlea (checked after the intersections, which give
-    # the more specific diagnosis): test the deepest vertex of every component
+    # the more specific diagnosis)
     t1 = time.perf_counter()
-    e_edges, _, _ = unique_edges(cut.faces)
-    used = np.zeros(len(cut.points), dtype=bool)
-    used[cut.faces.ravel()] = True
-    comp = vertex_components(len(cut.points), e_edges, used)
-    depth = (cut.points - rw.point) @ rw.normal
-    queries = []
-    for cid in np.unique(comp[comp >= 0]):
-        members = np.flatnonzero(comp == cid)
-        queries.append(cut.points[members[np.argmin(depth[members])]])
-    wn = winding_numbers(cochlea.points, cochlea.faces, np.asarray(queries))
-    if np.any(wn < 0.5):
-        raise MeshingError(
-            f"electrode: {int((wn < 0.5).sum())} of {len(wn)} connected parts of the array "
-            f"lie outside the cochlea (winding numbers {np.round(wn, 3).tolist()})"
-        )
+    _check_containment(stage)
     timings["containment"] = time.perf_counter() - t1
 
     if cut.removed_contacts:
@@ -308,10 +561,7 @@ def build_surface_soup(model: ModelSurfaces, options: SoupOptions | None = None)
         intersections=report,
         timings=timings,
     )
-    vols = soup.enclosed_volumes()
-    bad = {body_name(k): round(v, 6) for k, v in vols.items() if v <= 0}
-    if bad:
-        raise MeshingError(f"soup: bodies with non-positive enclosed volume {bad} (inverted?)")
+    _check_enclosed_volumes(soup)
     logger.info(
         "surface soup: %d points, %d triangles, %d bodies, cut=%s, %.2f s",
         len(points),
@@ -321,4 +571,3 @@ def build_surface_soup(model: ModelSurfaces, options: SoupOptions | None = None)
         timings["total"],
     )
     return soup
-
