@@ -219,6 +219,33 @@ def test_invalid_designs_are_rejected_naming_the_field(changes, field):
         ElectrodeDesign(**base)
 
 
+@pytest.mark.parametrize(
+    "changes, field",
+    [  # several invalid fields: the checks run in a fixed order, the first one reports
+        (dict(name="", length_mm=-1.0), "name"),
+        (dict(sources={"bogus": "x"}, length_mm=-1.0), "sources"),
+        (dict(pair_spacing_mm=0.0, contact_angle_deg=200.0), "pair_spacing_mm"),
+        (dict(contact_angle_deg=200.0, channel_contacts=(3,)), "contact_angle_deg"),
+        (dict(channel_contacts=(3,), active_range_mm=1.0), "channel_contacts"),
+        (dict(active_range_mm=1.0, tip_cap_length_mm=-1.0), "active_range_mm"),
+        (dict(tip_cap_length_mm=-1.0, tip_width_mm=0.9), "tip_cap_length_mm"),
+        (dict(taper_end_mm=40.0, tip_width_mm=0.9), "taper_end_mm"),
+        (dict(tip_width_mm=0.9, pair_spacing_mm=0.42), "base_diameter_mm"),
+        (dict(pair_spacing_mm=0.42, contact_thickness_mm=0.15), "pair_spacing_mm"),
+        (dict(first_channel_mm=0.3, contact_thickness_mm=0.15), "first_channel_mm"),
+        (dict(length_mm=24.3, contact_thickness_mm=0.15), "length_mm"),
+    ],
+)
+def test_the_first_failing_check_names_its_field(changes, field):
+    base = load_design("FLEX28").to_dict()
+    base.pop("sources")
+    base.update(active_range_mm=None, taper_end_mm=None, tip_cap_length_mm=None)
+    base.update(changes)
+    with pytest.raises(ConfigError, match=re.escape(f"design {base['name']!r}: {field}:")
+                       if field != "name" else "^name:"):
+        ElectrodeDesign(**base)
+
+
 def test_error_message_names_expectation_and_value():
     with pytest.raises(ConfigError) as err:
         load_design("FLEX28").replace(length_mm=-2.0)

@@ -18,7 +18,8 @@ from cimodel.electrode import (
     mesh_cache_key,
     mesh_electrode,
 )
-from cimodel.errors import ConfigError
+from cimodel.electrode import mesh as mesh_module
+from cimodel.errors import ConfigError, MeshingError
 from cimodel.geometry.surface import TriSurface
 
 trimesh = pytest.importorskip("trimesh")
@@ -205,10 +206,46 @@ def test_electrode_mesh_validates_arrays(flex28):
         ElectrodeMesh(**{**common, "face_bodies": m.face_bodies[:, ::-1]})  # outside first
     with pytest.raises(ConfigError, match="faces"):
         ElectrodeMesh(**{**common, "faces": m.faces + len(m.points)})
-    with pytest.raises(ConfigError, match="contact_s"):
+    with pytest.raises(ConfigError, match=r"contact_s: expected shape \(19,\), got \(3,\)"):
         ElectrodeMesh(**{**common, "contact_s": m.contact_s[:3]})
+    with pytest.raises(ConfigError, match=r"contact_channel: expected shape \(19,\), got \(20,\)"):
+        ElectrodeMesh(**{**common, "contact_channel": np.arange(20)})
     with pytest.raises(ConfigError, match="centreline_s"):
         ElectrodeMesh(**{**common, "centreline_s": m.centreline_s[::-1]})
+
+
+def _flaky_extract(monkeypatch, failures: int) -> list[int]:
+    """Make the first ``failures`` extractions of a gmsh mesh fail; returns the call log."""
+    real = mesh_module._extract
+    calls: list[int] = []
+
+    def extract(*args):
+        calls.append(len(calls))
+        if len(calls) <= failures:
+            raise MeshingError("surface not closed (test)")
+        return real(*args)
+
+    monkeypatch.setattr(mesh_module, "_extract", extract)
+    return calls
+
+
+def test_a_failed_extraction_is_meshed_again_finer(monkeypatch, caplog):
+    plain = mesh_electrode("HiFocus", target_triangles=8000, cache=False)
+    calls = _flaky_extract(monkeypatch, failures=2)
+    with caplog.at_level(logging.WARNING, logger="cimodel.electrode.mesh"):
+        m = mesh_electrode("HiFocus", target_triangles=8000, cache=False)
+    assert len(calls) == 3
+    assert sum("10 % smaller size" in r.getMessage() for r in caplog.records) == 2
+    assert m.info["passes"] == plain.info["passes"] + 2
+    assert m.mesh_size_mm == pytest.approx(plain.mesh_size_mm * 0.81, rel=1e-12)
+    assert m.n_outer_faces == m.info["n_outer_faces"] > plain.n_outer_faces
+
+
+def test_three_failed_extractions_raise(monkeypatch):
+    calls = _flaky_extract(monkeypatch, failures=3)
+    with pytest.raises(MeshingError, match=r"surface not closed \(test\)"):
+        mesh_electrode("HiFocus", target_triangles=8000, cache=False)
+    assert len(calls) == 3
 
 
 # ---------------------------------------------------------------------- cache

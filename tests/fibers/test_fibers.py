@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import logging
 import math
 from dataclasses import replace
 
@@ -355,6 +356,33 @@ def test_bad_arguments(cochlea):
         sample_fiber([0, 0, 0], [0, 1, 0], [1, 0, 0])
     with pytest.raises(ConfigError, match="i:"):
         build_fibers(cochlea, FiberConfig(count=2)).fiber(2)
+
+
+def test_straight_organ_of_corti_has_no_principal_plane(cochlea):
+    oc = cochlea.landmarks["organ_of_corti"]
+    straight = np.linspace(oc[0], oc[-1], len(oc))
+    flat = replace(cochlea, landmarks={**cochlea.landmarks, "organ_of_corti": straight})
+    with pytest.raises(GeometryError, match=r"\(nearly\) straight, it has no principal plane"):
+        build_fibers(flat, FiberConfig(count=3))
+
+
+def test_nodes_outside_the_lumen_box_are_logged(cochlea, caplog):
+    lumen = cochlea.lumen
+    centre = lumen.points.mean(axis=0)
+    small = replace(cochlea, lumen=TriSurface(centre + 0.5 * (lumen.points - centre),
+                                              lumen.faces, lumen.regions))
+    with caplog.at_level(logging.WARNING, logger="cimodel.fibers.fibers"):
+        b = build_fibers(small, FiberConfig(count=5))
+    assert any("outside the bounding box of the lumen" in r.getMessage() for r in caplog.records)
+    np.testing.assert_array_equal(b.points, build_fibers(cochlea, FiberConfig(count=5)).points)
+
+
+def test_plane_tilt_is_the_angle_of_the_normal_to_the_axis(any_cochlea, any_bundle):
+    _, axis_dir = any_cochlea.modiolar_axis
+    normal = np.asarray(any_bundle.metadata["plane_normal"])
+    assert normal @ axis_dir > 0  # oriented towards the apex
+    tilt = math.degrees(math.acos(min(1.0, normal @ axis_dir)))
+    assert any_bundle.metadata["plane_tilt_deg"] == pytest.approx(tilt, abs=1e-9)
 
 
 # --------------------------------------------------------------------------- files

@@ -9,44 +9,9 @@
   centreline of Mangado et al.
 """
 
-from .centreline import (
-    cotangent_laplacian,
-    design_centreline,
-    harmonic_coordinate,
-    heat_centreline,
-    project_onto_centreline,
-)
-from .designs import (
-    DEFAULT_DESIGN,
-    ElectrodeDesign,
-    design_from_mapping,
-    list_designs,
-    load_design,
-)
-from .mesh import (
-    OUTSIDE,
-    SILICONE,
-    ElectrodeMesh,
-    electrode_cache_dir,
-    mesh_cache_key,
-    mesh_electrode,
-)
+from . import centreline, designs, mesh
+from .centreline import *  # noqa: F403
+from .designs import *  # noqa: F403
+from .mesh import *  # noqa: F403
 
-__all__ = [
-    "DEFAULT_DESIGN",
-    "ElectrodeDesign",
-    "design_from_mapping",
-    "list_designs",
-    "load_design",
-    "ElectrodeMesh",
-    "mesh_electrode",
-    "electrode_cache_dir",
-    "mesh_cache_key",
-    "OUTSIDE",
-    "SILICONE",
-    "cotangent_laplacian",
-    "harmonic_coordinate",
-    "heat_centreline",
-    "design_centreline",
-    "project_onto_centreline",
-]
+__all__ = [*designs.__all__, *mesh.__all__, *centreline.__all__]

@@ -97,6 +97,19 @@ _GEOMETRY_FIELDS = (
     "taper_end_mm",
 )
 
+# Fields that must be positive lengths (mm), checked first, in this order.
+_POSITIVE_FIELDS = (
+    "length_mm",
+    "tip_width_mm",
+    "tip_height_mm",
+    "base_diameter_mm",
+    "pitch_mm",
+    "first_channel_mm",
+    "contact_width_mm",
+    "contact_thickness_mm",
+    "pair_spacing_mm",
+)
+
 _GAUSS_Z = np.polynomial.legendre.leggauss(12)
 _GAUSS_T = np.polynomial.legendre.leggauss(64)
 
@@ -171,106 +184,223 @@ class ElectrodeDesign:
 
     # ------------------------------------------------------------------ construction
     def __post_init__(self) -> None:
+        """Validate every field, resolve the derived ones and record the sources.
+
+        The checks run in a fixed order (the first failing one raises): name and source
+        keys, the scalar fields, the channel layout, the derived lengths, then the
+        cross-section and the contact layout, which depend on all of them.
+        """
         if not isinstance(self.name, str) or not self.name.strip():
             raise ConfigError(f"name: expected a non-empty string, got {self.name!r}")
-        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        label = lambda f: f"design {self.name!r}: {f}"  # noqa: E731
+        given_sources = self._given_sources()
+        self._check_scalars()
+        self._check_channel_contacts()
+        derived = self._resolve_active_range()
+        derived.update(self._resolve_profile())
+        self._check_base_diameter()
+        self._check_contact_fit()
+        self._check_contact_positions()
+        self._set("sources", MappingProxyType(self._field_sources(derived, given_sources)))
+        self._set("description", str(self.description))
+
+    def _set(self, name: str, value: Any) -> None:
+        """Set field ``name`` of the frozen instance to ``value`` (during construction only)."""
+        object.__setattr__(self, name, value)
+
+    def _label(self, name: str) -> str:
+        """The prefix of an error message about field ``name``: ``"design 'X': name"``."""
+        return f"design {self.name!r}: {name}"
+
+    def _given_sources(self) -> dict[str, str]:
+        """The source strings given to the constructor, keys checked.
+
+        Returns
+        -------
+        dict[str, str]
+            ``{field: source}`` as strings, for geometric fields only.
+
+        Raises
+        ------
+        ConfigError
+            If a key is not a geometric field.
+        """
         given_sources = {str(k): str(v) for k, v in dict(self.sources or {}).items()}
         unknown = sorted(set(given_sources) - set(_GEOMETRY_FIELDS))
         if unknown:
             raise ConfigError(
-                f"{label('sources')}: expected keys among {list(_GEOMETRY_FIELDS)}, got {unknown}"
+                f"{self._label('sources')}: expected keys among {list(_GEOMETRY_FIELDS)}, "
+                f"got {unknown}"
             )
+        return given_sources
 
-        for f in ("length_mm", "tip_width_mm", "tip_height_mm", "base_diameter_mm", "pitch_mm",
-                  "first_channel_mm", "contact_width_mm", "contact_thickness_mm",
-                  "pair_spacing_mm"):
-            set_(f, check_positive(getattr(self, f), label(f), unit="mm"))
-        set_("contact_angle_deg",
-             check_range(self.contact_angle_deg, label("contact_angle_deg"), 10.0, 180.0,
-                         unit="degrees"))
+    def _check_scalars(self) -> None:
+        """Make the always-given lengths positive floats (mm) and the contact angle 10–180°.
 
+        Raises
+        ------
+        ConfigError
+            If a length is not a finite number > 0 or the angle is outside [10, 180] degrees.
+        """
+        for f in _POSITIVE_FIELDS:
+            self._set(f, check_positive(getattr(self, f), self._label(f), unit="mm"))
+        self._set("contact_angle_deg",
+                  check_range(self.contact_angle_deg, self._label("contact_angle_deg"), 10.0,
+                              180.0, unit="degrees"))
+
+    def _check_channel_contacts(self) -> None:
+        """Make ``channel_contacts`` a non-empty tuple of 1 (single) or 2 (pair) per channel.
+
+        Raises
+        ------
+        ConfigError
+            If it is not a sequence of integers, is empty or holds another count.
+        """
         cc = self.channel_contacts
         try:
             cc_t = tuple(int(v) for v in cc)
             bad = any(int(v) != v for v in cc)
         except (TypeError, ValueError):
             raise ConfigError(
-                f"{label('channel_contacts')}: expected a list of 1 (single) or 2 (pair) per "
-                f"channel, got {cc!r}"
+                f"{self._label('channel_contacts')}: expected a list of 1 (single) or 2 (pair) "
+                f"per channel, got {cc!r}"
             ) from None
         if bad or not cc_t or any(v not in (1, 2) for v in cc_t):
             raise ConfigError(
-                f"{label('channel_contacts')}: expected a non-empty list of 1 (single) or 2 "
-                f"(pair) per channel, got {list(cc) if not isinstance(cc, str) else cc!r}"
+                f"{self._label('channel_contacts')}: expected a non-empty list of 1 (single) or "
+                f"2 (pair) per channel, got {list(cc) if not isinstance(cc, str) else cc!r}"
             )
-        set_("channel_contacts", cc_t)
-        n_ch = len(cc_t)
+        self._set("channel_contacts", cc_t)
 
-        derived: dict[str, str] = {}
+    def _resolve_active_range(self) -> dict[str, str]:
+        """Compute ``active_range_mm`` (mm) if not given, else check it.
+
+        Returns
+        -------
+        dict[str, str]
+            ``{"active_range_mm": source}`` if it was derived, else empty.
+
+        Raises
+        ------
+        ConfigError
+            If the given range is not ``(n_channels - 1) · pitch_mm`` (relative 1e-6).
+        """
+        n_ch = len(self.channel_contacts)
         expected_range = (n_ch - 1) * self.pitch_mm
         if self.active_range_mm is None:
-            set_("active_range_mm", expected_range)
-            derived["active_range_mm"] = "derived: (n_channels - 1) x pitch_mm"
-        else:
-            ar = float(self.active_range_mm)
-            if not math.isfinite(ar) or abs(ar - expected_range) > 1e-6 * max(1.0, expected_range):
-                raise ConfigError(
-                    f"{label('active_range_mm')}: expected (n_channels - 1) x pitch_mm = "
-                    f"{n_ch - 1} x {self.pitch_mm} = {expected_range:.6g} mm, got "
-                    f"{self.active_range_mm!r}"
-                )
-            set_("active_range_mm", ar)
+            self._set("active_range_mm", expected_range)
+            return {"active_range_mm": "derived: (n_channels - 1) x pitch_mm"}
+        ar = float(self.active_range_mm)
+        if not math.isfinite(ar) or abs(ar - expected_range) > 1e-6 * max(1.0, expected_range):
+            raise ConfigError(
+                f"{self._label('active_range_mm')}: expected (n_channels - 1) x pitch_mm = "
+                f"{n_ch - 1} x {self.pitch_mm} = {expected_range:.6g} mm, got "
+                f"{self.active_range_mm!r}"
+            )
+        self._set("active_range_mm", ar)
+        return {}
 
+    def _resolve_profile(self) -> dict[str, str]:
+        """Compute or check the axial profile: ``tip_cap_length_mm`` and ``taper_end_mm`` (mm).
+
+        Returns
+        -------
+        dict[str, str]
+            The source of each of the two that was derived (default values).
+
+        Raises
+        ------
+        ConfigError
+            If the tip cap is not positive or the taper end lies outside
+            ``[tip_cap_length_mm + MIN_CONTACT_GAP_MM, length_mm]``.
+        """
+        derived: dict[str, str] = {}
         if self.tip_cap_length_mm is None:
-            set_("tip_cap_length_mm", 0.5 * min(self.tip_width_mm, self.tip_height_mm))
+            self._set("tip_cap_length_mm", 0.5 * min(self.tip_width_mm, self.tip_height_mm))
             derived["tip_cap_length_mm"] = _DEFAULT_SOURCES["tip_cap_length_mm"]
         else:
-            set_("tip_cap_length_mm",
-                 check_positive(self.tip_cap_length_mm, label("tip_cap_length_mm"), unit="mm"))
+            self._set("tip_cap_length_mm",
+                      check_positive(self.tip_cap_length_mm, self._label("tip_cap_length_mm"),
+                                     unit="mm"))
         if self.taper_end_mm is None:
-            set_("taper_end_mm", self.active_end_mm)
+            self._set("taper_end_mm", self.active_end_mm)
             derived["taper_end_mm"] = _DEFAULT_SOURCES["taper_end_mm"]
-        set_("taper_end_mm", check_range(self.taper_end_mm, label("taper_end_mm"),
-                                         self.tip_cap_length_mm + MIN_CONTACT_GAP_MM,
-                                         self.length_mm, unit="mm"))
+        self._set("taper_end_mm", check_range(self.taper_end_mm, self._label("taper_end_mm"),
+                                              self.tip_cap_length_mm + MIN_CONTACT_GAP_MM,
+                                              self.length_mm, unit="mm"))
+        return derived
 
+    def _check_base_diameter(self) -> None:
+        """Check that the base (mm) is at least as wide as the tip in both directions.
+
+        Raises
+        ------
+        ConfigError
+            If ``base_diameter_mm`` is below the tip width or height.
+        """
         if self.base_diameter_mm < max(self.tip_width_mm, self.tip_height_mm):
             raise ConfigError(
-                f"{label('base_diameter_mm')}: expected >= the tip width and height "
+                f"{self._label('base_diameter_mm')}: expected >= the tip width and height "
                 f"({self.tip_width_mm}, {self.tip_height_mm} mm; the tip may not be wider than "
                 f"the base), got {self.base_diameter_mm}"
             )
+
+    def _check_contact_fit(self) -> None:
+        """Check that the contacts of a channel (a pair, or one contact) fit in one pitch.
+
+        Raises
+        ------
+        ConfigError
+            If the two contacts of a pair are closer than ``MIN_CONTACT_GAP_MM`` (mm) or the
+            pair is wider than the pitch (``pair_spacing_mm``), or a contact is wider than
+            the pitch less that gap (``contact_width_mm``).
+        """
         w, p = self.contact_width_mm, self.pitch_mm
-        if 2 in cc_t:
+        if 2 in self.channel_contacts:
             if self.pair_spacing_mm - w < MIN_CONTACT_GAP_MM:
                 raise ConfigError(
-                    f"{label('pair_spacing_mm')}: expected >= contact_width_mm + "
+                    f"{self._label('pair_spacing_mm')}: expected >= contact_width_mm + "
                     f"{MIN_CONTACT_GAP_MM} = {w + MIN_CONTACT_GAP_MM:.6g} mm (the two contacts "
                     f"of a pair may not touch), got {self.pair_spacing_mm}"
                 )
             if self.pair_spacing_mm + w > p + 1e-12:
                 raise ConfigError(
-                    f"{label('pair_spacing_mm')}: expected <= pitch_mm - contact_width_mm = "
-                    f"{p - w:.6g} mm (a pair must fit within one pitch), got {self.pair_spacing_mm}"
+                    f"{self._label('pair_spacing_mm')}: expected <= pitch_mm - contact_width_mm "
+                    f"= {p - w:.6g} mm (a pair must fit within one pitch), got "
+                    f"{self.pair_spacing_mm}"
                 )
         if w > p - MIN_CONTACT_GAP_MM:
             raise ConfigError(
-                f"{label('contact_width_mm')}: expected <= pitch_mm - {MIN_CONTACT_GAP_MM} = "
-                f"{p - MIN_CONTACT_GAP_MM:.6g} mm (contacts must fit within one pitch), got {w}"
+                f"{self._label('contact_width_mm')}: expected <= pitch_mm - {MIN_CONTACT_GAP_MM}"
+                f" = {p - MIN_CONTACT_GAP_MM:.6g} mm (contacts must fit within one pitch), "
+                f"got {w}"
             )
+
+    def _check_contact_positions(self) -> None:
+        """Check where the contacts lie on the carrier and how deep they may be.
+
+        The contact extents ``(n_contacts, 2)`` (mm from the tip) must leave a gap of at
+        least ``MIN_CONTACT_GAP_MM`` between neighbours, to the tip cap and to the proximal
+        end; the thickness may be at most half the smallest semi-axis under a contact.
+
+        Raises
+        ------
+        ConfigError
+            Naming ``contact_width_mm`` (gap between contacts), ``first_channel_mm``
+            (contact 1 on the tip cap), ``length_mm`` (last contact beyond the end) or
+            ``contact_thickness_mm``.
+        """
         ext = self.contact_extent
         gaps = ext[1:, 0] - ext[:-1, 1]
         if gaps.size and gaps.min() < MIN_CONTACT_GAP_MM - 1e-12:
             k = int(np.argmin(gaps))
             raise ConfigError(
-                f"{label('contact_width_mm')}: expected a gap of >= {MIN_CONTACT_GAP_MM} mm "
-                f"between contacts, got {gaps[k]:.4g} mm between contacts {k + 1} and {k + 2}"
+                f"{self._label('contact_width_mm')}: expected a gap of >= {MIN_CONTACT_GAP_MM} "
+                f"mm between contacts, got {gaps[k]:.4g} mm between contacts {k + 1} and {k + 2}"
             )
         lo = self.tip_cap_length_mm + MIN_CONTACT_GAP_MM
         if ext[0, 0] < lo - 1e-12:
             raise ConfigError(
-                f"{label('first_channel_mm')}: expected the apical edge of contact 1 "
+                f"{self._label('first_channel_mm')}: expected the apical edge of contact 1 "
                 f"(first_channel_mm - its half extent) >= tip_cap_length_mm + "
                 f"{MIN_CONTACT_GAP_MM} = {lo:.6g} mm (contacts may not sit on the rounded tip), "
                 f"got {self.first_channel_mm} (edge at {ext[0, 0]:.6g} mm)"
@@ -278,7 +408,7 @@ class ElectrodeDesign:
         hi = self.length_mm - MIN_CONTACT_GAP_MM
         if ext[-1, 1] > hi + 1e-12:
             raise ConfigError(
-                f"{label('length_mm')}: expected > the basal edge of the last contact + "
+                f"{self._label('length_mm')}: expected > the basal edge of the last contact + "
                 f"{MIN_CONTACT_GAP_MM} = {ext[-1, 1] + MIN_CONTACT_GAP_MM:.6g} mm, got "
                 f"{self.length_mm}"
             )
@@ -286,10 +416,27 @@ class ElectrodeDesign:
         thin = 0.5 * float(ab.min())
         if self.contact_thickness_mm > thin:
             raise ConfigError(
-                f"{label('contact_thickness_mm')}: expected <= half the smallest semi-axis of "
-                f"the carrier under a contact ({thin:.4g} mm), got {self.contact_thickness_mm}"
+                f"{self._label('contact_thickness_mm')}: expected <= half the smallest "
+                f"semi-axis of the carrier under a contact ({thin:.4g} mm), got "
+                f"{self.contact_thickness_mm}"
             )
 
+    def _field_sources(self, derived: Mapping[str, str],
+                       given_sources: Mapping[str, str]) -> dict[str, str]:
+        """The source of every geometric field, in ``_GEOMETRY_FIELDS`` order.
+
+        Parameters
+        ----------
+        derived : Mapping[str, str]
+            Sources of the fields computed on construction (they win).
+        given_sources : Mapping[str, str]
+            Sources given to the constructor.
+
+        Returns
+        -------
+        dict[str, str]
+            Derived, else given, else the table's source of a default value, else ``"given"``.
+        """
         srcs: dict[str, str] = {}
         for f in _GEOMETRY_FIELDS:
             if f in derived:
@@ -300,8 +447,7 @@ class ElectrodeDesign:
                 srcs[f] = _DEFAULT_SOURCES.get(f, "cimodel default")
             else:
                 srcs[f] = "given"
-        set_("sources", MappingProxyType(srcs))
-        set_("description", str(self.description))
+        return srcs
 
     def replace(self, **changes: Any) -> "ElectrodeDesign":
         """Return a copy with some fields changed (validated again).

@@ -35,7 +35,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Literal, Mapping
+from typing import Any, Callable, Literal, Mapping
 
 import numpy as np
 
@@ -71,6 +71,31 @@ _MIN_QUALITY_WARN = 0.3
 
 
 # ====================================================================== data class
+def _as_vector(value: Any, name: str, n: int, dtype: type) -> np.ndarray:
+    """Return ``value`` flattened to an ``(n,)`` array of ``dtype`` or raise.
+
+    Parameters
+    ----------
+    value : array_like
+        One value per contact, say.
+    name : str
+        The parameter name, used in the error message.
+    n : int
+        The required length.
+    dtype : type
+        The element type (``np.int64``, ``np.float64``).
+
+    Raises
+    ------
+    ConfigError
+        If the flattened array does not have ``n`` elements.
+    """
+    arr = np.asarray(value, dtype=dtype).ravel()
+    if arr.shape != (n,):
+        raise ConfigError(f"{name}: expected shape ({n},), got {arr.shape}")
+    return arr
+
+
 @dataclass(frozen=True, repr=False, eq=False)
 class ElectrodeMesh:
     """Triangle mesh of an electrode array: outer surface and internal interfaces.
@@ -140,9 +165,7 @@ class ElectrodeMesh:
                 f"face_bodies: expected pairs of different body ids in [0, {SILICONE + nc}] with "
                 f"a body (not outside) in column 0, got range [{fb.min()}, {fb.max()}]"
             )
-        ch = np.asarray(self.contact_channel, dtype=np.int64).ravel()
-        if ch.shape != (nc,):
-            raise ConfigError(f"contact_channel: expected shape ({nc},), got {ch.shape}")
+        ch = _as_vector(self.contact_channel, "contact_channel", nc, np.int64)
         cl = as_points(self.centreline, "centreline")
         cs = np.asarray(self.centreline_s, dtype=np.float64).ravel()
         if cs.shape != (len(cl),) or (cs.size > 1 and np.any(np.diff(cs) < 0)):
@@ -150,9 +173,7 @@ class ElectrodeMesh:
                 f"centreline_s: expected a non-decreasing array of shape ({len(cl)},), got "
                 f"shape {cs.shape}"
             )
-        ks = np.asarray(self.contact_s, dtype=np.float64).ravel()
-        if ks.shape != (nc,):
-            raise ConfigError(f"contact_s: expected shape ({nc},), got {ks.shape}")
+        ks = _as_vector(self.contact_s, "contact_s", nc, np.float64)
         if self.centreline_method not in ("design", "heat"):
             raise ConfigError(
                 f"centreline_method: expected 'design' or 'heat', got {self.centreline_method!r}"
@@ -283,7 +304,23 @@ def electrode_cache_dir() -> Path:
 
 
 def mesh_cache_key(design: ElectrodeDesign, target_triangles: int) -> str:
-    """SHA-256 (hex) of the design geometry, the mesh parameters and the software versions."""
+    """SHA-256 (hex) of the design geometry, the mesh parameters and the software versions.
+
+    Parameters
+    ----------
+    design : ElectrodeDesign
+        Only its geometric fields count (:meth:`ElectrodeDesign.geometry_key`).
+    target_triangles : int
+        Requested number of outer-surface triangles.
+
+    Returns
+    -------
+    str
+        64 hex digits.
+    """
+    # Lazy, as in cimodel.geometry.gmsh_session: the version is needed here without a
+    # session (gmsh_session yields the module but no version, and opening one only to read
+    # it would initialise gmsh).
     import gmsh
 
     payload = {
@@ -579,106 +616,245 @@ def _extract(gmsh: Any, d: ElectrodeDesign,
     return points[used], inv.reshape(-1, 3).astype(np.int64), face_bodies
 
 
+def _build_cad(gmsh: Any, d: ElectrodeDesign) -> tuple[int, list[int]]:
+    """:func:`_build_geometry`, with any error of the CAD kernel as a :class:`MeshingError`.
+
+    Returns
+    -------
+    silicone : int
+        gmsh tag of the silicone volume.
+    contacts : list of int
+        gmsh tags of the contact volumes, contact 1 first.
+    """
+    try:
+        return _build_geometry(gmsh, d)
+    except MeshingError:
+        raise
+    except Exception as exc:
+        raise MeshingError(
+            f"electrode {d.name!r}: building the CAD geometry failed: {exc}") from exc
+
+
+def _configure_meshing(gmsh: Any, opt: Callable[[str, float | str], None], d: ElectrodeDesign,
+                       surf_bodies: dict[int, tuple[int, ...]]) -> int:
+    """Set the 2D meshing options, the per-surface algorithms and the rim size field.
+
+    Parameters
+    ----------
+    gmsh, opt : module, callable
+        The open session (:func:`~cimodel.geometry.gmsh_session.gmsh_session`): the gmsh
+        module and its ``set_option(name, value)``.
+    d : ElectrodeDesign
+        The design being meshed (its tip cap length, mm, selects the cap surfaces).
+    surf_bodies : dict[int, tuple[int, ...]]
+        Body ids on each side of every gmsh surface (:func:`_surface_bodies`).
+
+    Returns
+    -------
+    int
+        Tag of the Threshold field grading the size away from the contact rims; its
+        sizes and distances (mm) are set by :meth:`_MeshPasses.generate`.
+    """
+    model = gmsh.model
+    opt("Mesh.Algorithm", 5)  # Delaunay: faster and a better minimum quality here than 6
+    opt("Mesh.MeshSizeFromPoints", 0)
+    opt("Mesh.MeshSizeFromCurvature", 12)  # >= 12 segments around every section
+    opt("Mesh.MeshSizeExtendFromBoundary", 0)
+    opt("Mesh.MeshSizeMin", 0.0)
+    opt("Mesh.MeshSizeFactor", 1.0)
+    opt("Mesh.Smoothing", 1)
+    for s, bb in surf_bodies.items():  # the tip cap (pole of a dilated sphere): frontal
+        if bb == (SILICONE,) and model.getBoundingBox(2, s)[5] <= d.tip_cap_length_mm + 1e-6:
+            model.mesh.setAlgorithm(2, s, 6)
+    # Grade the size away from the contact rims (rim spacing -> h at a growth of 0.4), so
+    # that narrow silicone strips (between the contacts of a pair) get no slivers.
+    rims = sorted({abs(c) for s, bb in surf_bodies.items() if len(bb) == 1 and bb[0] > SILICONE
+                   for _, c in model.getBoundary([(2, s)], oriented=False)})
+    fld = model.mesh.field
+    dist = fld.add("Distance")
+    fld.setNumbers(dist, "CurvesList", rims)
+    fld.setNumber(dist, "Sampling", 20)
+    grade = fld.add("Threshold")
+    fld.setNumber(grade, "InField", dist)
+    fld.setNumber(grade, "DistMin", 0.0)
+    fld.setAsBackgroundMesh(grade)
+    return grade
+
+
+@dataclass
+class _MeshPasses:
+    """2D meshing passes of one configured gmsh model, each at a global size ``h``.
+
+    Attributes
+    ----------
+    gmsh : module
+        The gmsh module of the open session.
+    opt : callable
+        The session's ``set_option(name, value)``.
+    design : ElectrodeDesign
+        The design being meshed.
+    contacts : list of int
+        gmsh tags of the contact volumes.
+    surf_bodies : dict[int, tuple[int, ...]]
+        Body ids on each side of every gmsh surface.
+    grade : int
+        Tag of the rim Threshold field (:func:`_configure_meshing`).
+    history : list of (float, int)
+        ``(h, outer triangles)`` of every pass so far, h in mm; the last one is the mesh
+        currently in the model.
+    """
+
+    gmsh: Any
+    opt: Callable[[str, float | str], None]
+    design: ElectrodeDesign
+    contacts: list[int]
+    surf_bodies: dict[int, tuple[int, ...]]
+    grade: int
+    history: list[tuple[float, int]] = field(default_factory=list)
+
+    def generate(self, h: float) -> int:
+        """Mesh the surfaces again at global size ``h`` (mm) and record the pass.
+
+        Returns
+        -------
+        int
+            The number of triangles on the outer surface.
+
+        Raises
+        ------
+        MeshingError
+            If gmsh's 2D meshing fails.
+        """
+        gmsh, d, model = self.gmsh, self.design, self.gmsh.model
+        fld = model.mesh.field
+        self.opt("Mesh.MeshSizeMax", h)
+        # side walls: strips of at most 2:1 right triangles (radius ratio >= 0.68)
+        h_rim = min(h, 2.0 * d.contact_thickness_mm)
+        _set_side_walls(gmsh, self.contacts, d.contact_thickness_mm, h_rim)
+        fld.setNumber(self.grade, "SizeMin", h_rim)
+        fld.setNumber(self.grade, "SizeMax", h)
+        fld.setNumber(self.grade, "DistMax", max(1e-3, (h - h_rim) / 0.4))
+        model.mesh.clear()
+        try:
+            model.mesh.generate(2)
+        except Exception as exc:
+            raise MeshingError(f"electrode {d.name!r}: gmsh 2D meshing failed: {exc}") from exc
+        n_outer = sum(len(model.mesh.getElements(2, s)[1][0])
+                      for s, bb in self.surf_bodies.items() if len(bb) == 1)
+        self.history.append((h, n_outer))
+        return n_outer
+
+
+def _calibrate_size(passes: _MeshPasses, outer_area: float, target: int) -> None:
+    """Mesh up to four times, adjusting the size to hit ``target`` outer triangles (3 %).
+
+    The first size assumes about 0.29 h² of outer area per triangle (rims are finer); each
+    next one assumes ``N ~ h^-p`` (p about 1.3; after two passes the measured exponent, a
+    secant). A warning is logged if the final count misses the target by more than 10 %.
+
+    Parameters
+    ----------
+    passes : _MeshPasses
+        The model to mesh; its history receives every pass.
+    outer_area : float, mm²
+        Area of the outer surface of the CAD model.
+    target : int
+        Wanted number of outer triangles.
+    """
+    name = passes.design.name
+    h = math.sqrt(outer_area / (0.29 * target))
+    while True:
+        n_outer = passes.generate(h)
+        logger.debug("electrode %s: pass %d, h = %.4f mm, %d outer triangles", name,
+                     len(passes.history), h, n_outer)
+        ratio = n_outer / target
+        if abs(ratio - 1.0) <= 0.03 or len(passes.history) >= 4:
+            break
+        p_exp = 1.3
+        if len(passes.history) >= 2:
+            (h1, n1), (h2, n2) = passes.history[-2], passes.history[-1]
+            if h1 != h2 and n1 != n2:
+                p_exp = min(3.0, max(0.7, -math.log(n2 / n1) / math.log(h2 / h1)))
+        h *= ratio ** (1.0 / p_exp)
+    if abs(n_outer / target - 1.0) > 0.1:
+        logger.warning(
+            "electrode %s: %d outer triangles for a target of %d (the contact rims and at "
+            "least 12 segments around each section bound the coarsest mesh)", name,
+            n_outer, target)
+
+
+def _extract_retrying(passes: _MeshPasses) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_extract` the current mesh; on a failed closedness check mesh 10 % finer.
+
+    gmsh can fold a coarse mesh on a periodic face; up to two finer passes are tried.
+
+    Returns
+    -------
+    points : (n, 3) float64, mm
+    faces : (m, 3) int64
+    face_bodies : (m, 2) int64
+        As :func:`_extract`.
+
+    Raises
+    ------
+    MeshingError
+        If the third extraction fails too.
+    """
+    h = passes.history[-1][0]
+    for _ in range(2):
+        try:
+            return _extract(passes.gmsh, passes.design, passes.surf_bodies)
+        except MeshingError as exc:
+            logger.warning("%s; meshing again with a 10 %% smaller size", exc)
+            h *= 0.9
+            passes.generate(h)
+    return _extract(passes.gmsh, passes.design, passes.surf_bodies)
+
+
 def _mesh_with_gmsh(d: ElectrodeDesign, target: int) -> dict[str, Any]:
+    """Build the CAD model of a design and mesh its surfaces with gmsh (no cache).
+
+    Parameters
+    ----------
+    d : ElectrodeDesign
+        The design.
+    target : int
+        Wanted number of outer-surface triangles.
+
+    Returns
+    -------
+    dict
+        The arrays of a cache file: ``points`` (n, 3) float64 mm, ``faces`` (m, 3) int64,
+        ``face_bodies`` (m, 2) int64, ``mesh_size_mm`` (np.float64, mm, the final global
+        size) and ``info`` (versions, passes, timings in s, quality).
+
+    Raises
+    ------
+    MeshingError
+        If the CAD construction or gmsh fails, or the bodies are not closed.
+    """
     t_start = time.perf_counter()
     with gmsh_session(f"electrode-{d.name}") as (gmsh, opt):
-        model = gmsh.model
-        try:
-            sil, contacts = _build_geometry(gmsh, d)
-        except MeshingError:
-            raise
-        except Exception as exc:
-            raise MeshingError(
-                f"electrode {d.name!r}: building the CAD geometry failed: {exc}") from exc
+        sil, contacts = _build_cad(gmsh, d)
         t_geom = time.perf_counter() - t_start
         surf_bodies = _surface_bodies(gmsh, d, sil, contacts)
-        outer_area = sum(model.occ.getMass(2, s) for s, bb in surf_bodies.items() if len(bb) == 1)
-
-        opt("Mesh.Algorithm", 5)  # Delaunay: faster and a better minimum quality here than 6
-        opt("Mesh.MeshSizeFromPoints", 0)
-        opt("Mesh.MeshSizeFromCurvature", 12)  # >= 12 segments around every section
-        opt("Mesh.MeshSizeExtendFromBoundary", 0)
-        opt("Mesh.MeshSizeMin", 0.0)
-        opt("Mesh.MeshSizeFactor", 1.0)
-        opt("Mesh.Smoothing", 1)
-        for s, bb in surf_bodies.items():  # the tip cap (pole of a dilated sphere): frontal
-            if bb == (SILICONE,) and model.getBoundingBox(2, s)[5] <= d.tip_cap_length_mm + 1e-6:
-                model.mesh.setAlgorithm(2, s, 6)
-        # Grade the size away from the contact rims (rim spacing -> h at a growth of 0.4), so
-        # that narrow silicone strips (between the contacts of a pair) get no slivers.
-        rims = sorted({abs(c) for s, bb in surf_bodies.items() if len(bb) == 1 and bb[0] > SILICONE
-                       for _, c in model.getBoundary([(2, s)], oriented=False)})
-        fld = model.mesh.field
-        dist = fld.add("Distance")
-        fld.setNumbers(dist, "CurvesList", rims)
-        fld.setNumber(dist, "Sampling", 20)
-        grade = fld.add("Threshold")
-        fld.setNumber(grade, "InField", dist)
-        fld.setNumber(grade, "DistMin", 0.0)
-        fld.setAsBackgroundMesh(grade)
-
-        def generate(h: float) -> int:
-            opt("Mesh.MeshSizeMax", h)
-            # side walls: strips of at most 2:1 right triangles (radius ratio >= 0.68)
-            h_rim = min(h, 2.0 * d.contact_thickness_mm)
-            _set_side_walls(gmsh, contacts, d.contact_thickness_mm, h_rim)
-            fld.setNumber(grade, "SizeMin", h_rim)
-            fld.setNumber(grade, "SizeMax", h)
-            fld.setNumber(grade, "DistMax", max(1e-3, (h - h_rim) / 0.4))
-            model.mesh.clear()
-            try:
-                model.mesh.generate(2)
-            except Exception as exc:
-                raise MeshingError(f"electrode {d.name!r}: gmsh 2D meshing failed: {exc}") from exc
-            return sum(len(model.mesh.getElements(2, s)[1][0])
-                       for s, bb in surf_bodies.items() if len(bb) == 1)
-
-        # Measured: about 0.29 h² of outer area per triangle (rims are finer); then correct
-        # assuming N ~ h^-p (p about 1.3; after two passes the measured exponent, a secant).
+        outer_area = sum(gmsh.model.occ.getMass(2, s) for s, bb in surf_bodies.items()
+                         if len(bb) == 1)
+        grade = _configure_meshing(gmsh, opt, d, surf_bodies)
+        passes = _MeshPasses(gmsh, opt, d, contacts, surf_bodies, grade)
         t_mesh = time.perf_counter()
-        h = math.sqrt(outer_area / (0.29 * target))
-        history: list[tuple[float, int]] = []
-        while True:
-            n_outer = generate(h)
-            history.append((h, n_outer))
-            logger.debug("electrode %s: pass %d, h = %.4f mm, %d outer triangles", d.name,
-                         len(history), h, n_outer)
-            ratio = n_outer / target
-            if abs(ratio - 1.0) <= 0.03 or len(history) >= 4:
-                break
-            p_exp = 1.3
-            if len(history) >= 2:
-                (h1, n1), (h2, n2) = history[-2], history[-1]
-                if h1 != h2 and n1 != n2:
-                    p_exp = min(3.0, max(0.7, -math.log(n2 / n1) / math.log(h2 / h1)))
-            h *= ratio ** (1.0 / p_exp)
-        if abs(n_outer / target - 1.0) > 0.1:
-            logger.warning(
-                "electrode %s: %d outer triangles for a target of %d (the contact rims and at "
-                "least 12 segments around each section bound the coarsest mesh)", d.name,
-                n_outer, target)
-        # A failed closedness check (gmsh can fold a coarse mesh on a periodic face) is retried
-        # with a slightly finer mesh.
-        for attempt in range(3):
-            try:
-                points, faces, face_bodies = _extract(gmsh, d, surf_bodies)
-                break
-            except MeshingError as exc:
-                if attempt == 2:
-                    raise
-                logger.warning("%s; meshing again with a 10 %% smaller size", exc)
-                h *= 0.9
-                n_outer = generate(h)
-                history.append((h, n_outer))
+        _calibrate_size(passes, outer_area, target)
+        points, faces, face_bodies = _extract_retrying(passes)
         t_mesh = time.perf_counter() - t_mesh
         gmsh_version = gmsh.__version__
+    h, n_outer = passes.history[-1]
 
     q = triangle_radius_ratio(points, faces)
     info = {
         "gmsh": gmsh_version,
         "cimodel": __version__,
         "mesher_revision": _MESHER_REVISION,
-        "passes": len(history),
+        "passes": len(passes.history),
         "geometry_seconds": round(t_geom, 4),
         "mesh_seconds": round(t_mesh, 4),
         "build_seconds": round(time.perf_counter() - t_start, 4),

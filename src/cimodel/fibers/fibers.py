@@ -490,6 +490,193 @@ def _start_arc_lengths(arc: np.ndarray, angles: np.ndarray, config: FiberConfig)
     return np.clip(np.interp(targets, mono[keep], arc[keep]), lo * total, hi * total)
 
 
+def _fiber_starts(oc: np.ndarray, arc: np.ndarray, axis: tuple[np.ndarray, np.ndarray],
+                  round_window: np.ndarray,
+                  config: FiberConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the fibres start on the organ of Corti, and their cochlear angles.
+
+    Parameters
+    ----------
+    oc : (k, 3) float, mm
+        The organ-of-Corti curve, base to apex.
+    arc : (k,) float, mm
+        Arc length along ``oc`` from the base.
+    axis : ((3,) float, (3,) float)
+        A point of the modiolar axis (mm) and its unit direction towards the apex.
+    round_window : (3,) float, mm
+        Centre of the round window (angle 0).
+    config : FiberConfig
+        Count, range and distribution of the fibres.
+
+    Returns
+    -------
+    s_start : (N,) float, mm
+        Arc length of each start from the base.
+    start : (N, 3) float, mm
+        The start points, on the polyline exactly (linear interpolation).
+    angle_deg : (N,) float, degrees
+        Cochlear angle of each start from the round window.
+    """
+    curve_angles = cochlear_angles(oc, modiolar_axis=axis, round_window=round_window)
+    s_start = _start_arc_lengths(arc, curve_angles, config)
+    start = resample_at(oc, s_start)  # on the polyline, exactly (linear interpolation)
+    angle_deg = np.interp(s_start, arc, curve_angles)
+    return s_start, start, angle_deg
+
+
+def _principal_plane(oc: np.ndarray,
+                     axis_dir: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step (a): the principal plane of the curve as a uniform wire.
+
+    Parameters
+    ----------
+    oc : (k, 3) float, mm
+        The organ-of-Corti curve.
+    axis_dir : (3,) float
+        Unit direction of the modiolar axis towards the apex.
+
+    Returns
+    -------
+    origin : (3,) float, mm
+        Centroid of the curve.
+    basis : (2, 3) float
+        The two largest eigenvectors ``e1, e2`` of its second-moment tensor (rows).
+    normal : (3,) float
+        The smallest eigenvector, oriented towards the apex (``normal · axis_dir >= 0``).
+
+    Raises
+    ------
+    GeometryError
+        If the curve is (nearly) straight.
+    """
+    origin, tensor = _wire_moments(oc)
+    evals, evecs = np.linalg.eigh(tensor)  # ascending
+    if evals[1] <= 1e-9 * max(evals[2], 1e-300):
+        raise GeometryError(
+            'landmarks["organ_of_corti"]: the curve is (nearly) straight, it has no principal '
+            f"plane (eigenvalues {evals.tolist()} mm²)"
+        )
+    e1, e2, normal = evecs[:, 2], evecs[:, 1], evecs[:, 0]
+    if np.dot(normal, axis_dir) < 0:  # the out-of-plane coordinate grows towards the apex
+        normal = -normal
+    return origin, np.stack([e1, e2]), normal
+
+
+def _middle_and_end(oc: np.ndarray, start: np.ndarray, plane: tuple[np.ndarray, ...],
+                    middle_scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steps (b)–(d): the middle points and the common target (end) of the fibres.
+
+    Parameters
+    ----------
+    oc : (k, 3) float, mm
+        The organ-of-Corti curve.
+    start : (N, 3) float, mm
+        The start points.
+    plane : ((3,), (2, 3), (3,)) float
+        ``origin`` (mm), ``basis`` and ``normal`` from :func:`_principal_plane`.
+    middle_scale : float
+        Scale of the projected curve towards its centre of mass.
+
+    Returns
+    -------
+    middle : (N, 3) float, mm
+        The middle points, each at the height of its start above the plane.
+    target : (3,) float, mm
+        The centre of mass of the projected curve, in the plane.
+    end : (N, 3) float, mm
+        ``target`` once per fibre.
+    """
+    origin, basis, normal = plane
+    oc2 = (oc - origin) @ basis.T  # (k, 2) the projected curve
+    start2 = (start - origin) @ basis.T  # (N, 2)
+    h_start = (start - origin) @ normal  # (N,) the third dimension of the starts
+
+    # (b) The centre of mass of the projected curve: the common target.
+    centre2, _ = _wire_moments(oc2)
+
+    # (c) Middle points: the projected curve scaled down towards the centre of mass.
+    middle2 = centre2 + middle_scale * (start2 - centre2)
+
+    # (d) The third dimension from the original curve: the middle keeps the height of its
+    # start point; the end takes that of the curve's centre of mass (0 about ``origin``).
+    middle = origin + middle2 @ basis + h_start[:, None] * normal
+    target = origin + centre2 @ basis
+    end = np.broadcast_to(target, start.shape).copy()
+    return middle, target, end
+
+
+def _sample_bundle(start: np.ndarray, middle: np.ndarray, end: np.ndarray,
+                   config: FiberConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step (e): every fibre's B-spline sampled at its compartment nodes.
+
+    Parameters
+    ----------
+    start, middle, end : (N, 3) float, mm
+        The construction points of the fibres.
+    config : FiberConfig
+        Compartment count or spacing and the spline parametrization.
+
+    Returns
+    -------
+    points : (N, C, 3) float, mm
+        The nodes, NaN-padded after the last node of a fibre (``C`` the largest count).
+    n_nodes : (N,) int64
+        Number of nodes of each fibre.
+    length : (N,) float, mm
+        Arc length of each fibre.
+    """
+    fixed = config.fixed_compartments
+    sampled = [
+        sample_fiber(start[i], middle[i], end[i], n_nodes=fixed,
+                     spacing_mm=config.compartment_spacing_mm,
+                     parametrization=config.parametrization)
+        for i in range(config.count)
+    ]
+    n_nodes = np.array([len(f) for f, _ in sampled], dtype=np.int64)
+    length = np.array([L for _, L in sampled])
+    points = np.full((config.count, int(n_nodes.max()), 3), np.nan)
+    for i, (f, _) in enumerate(sampled):
+        points[i, : len(f)] = f
+    return points, n_nodes, length
+
+
+def _check_bundle(cochlea: Cochlea, points: np.ndarray, target: np.ndarray,
+                  normal: np.ndarray, axis: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:
+    """Measures worth a log line: nodes outside the lumen's box, target and plane vs the axis.
+
+    Parameters
+    ----------
+    cochlea : Cochlea
+        Its lumen's bounding box (mm) is the bounding region.
+    points : (N, C, 3) float, mm
+        The NaN-padded nodes.
+    target : (3,) float, mm
+        The common end of the fibres.
+    normal : (3,) float
+        Normal of the principal plane.
+    axis : ((3,) float, (3,) float)
+        A point of the modiolar axis (mm) and its unit direction.
+
+    Returns
+    -------
+    axis_distance : float, mm
+        Distance of ``target`` from the modiolar axis.
+    tilt : float, degrees
+        Angle between ``normal`` and the axis.
+    """
+    axis_point, axis_dir = axis
+    lo, hi = cochlea.lumen.points.min(axis=0), cochlea.lumen.points.max(axis=0)
+    nodes = points[np.isfinite(points[..., 0])]
+    outside = int(np.count_nonzero(np.any((nodes < lo) | (nodes > hi), axis=1)))
+    if outside:
+        logger.warning("%d of %d fibre nodes lie outside the bounding box of the lumen",
+                       outside, len(nodes))
+    rel = target - axis_point
+    axis_distance = float(np.linalg.norm(rel - np.dot(rel, axis_dir) * axis_dir))
+    tilt = float(np.degrees(np.arccos(np.clip(np.dot(normal, axis_dir), -1.0, 1.0))))
+    return axis_distance, tilt
+
+
 def build_fibers(cochlea: Cochlea, config: FiberConfig | None = None) -> FiberBundle:
     """Build the nerve fibres of a cochlea (Mangado et al., sec. 2.3, Fig. 4).
 
@@ -527,69 +714,23 @@ def build_fibers(cochlea: Cochlea, config: FiberConfig | None = None) -> FiberBu
     if not isinstance(cfg, FiberConfig):
         raise ConfigError(f"config: expected FiberConfig, got {type(cfg).__name__}")
     oc = as_curve(cochlea.landmarks["organ_of_corti"], 'landmarks["organ_of_corti"]', min_points=3)
-    axis_point, axis_dir = cochlea.modiolar_axis
+    axis = cochlea.modiolar_axis
     rw = cochlea.round_window_centre
 
     # Positions along the organ of Corti (from the base), angles and Greenwood frequency.
     arc = arc_length(oc)
     total = float(arc[-1])
-    curve_angles = cochlear_angles(oc, modiolar_axis=(axis_point, axis_dir), round_window=rw)
-    s_start = _start_arc_lengths(arc, curve_angles, cfg)
-    start = resample_at(oc, s_start)  # on the polyline, exactly (linear interpolation)
+    s_start, start, angle_deg = _fiber_starts(oc, arc, axis, rw, cfg)
     oc_fraction = s_start / total
-    angle_deg = np.interp(s_start, arc, curve_angles)
     cf_hz = greenwood_cf_hz(np.clip(1.0 - oc_fraction, 0.0, 1.0))
 
-    # (a) Projection onto the principal plane by eigen-analysis of the curve.
-    origin, tensor = _wire_moments(oc)
-    evals, evecs = np.linalg.eigh(tensor)  # ascending
-    if evals[1] <= 1e-9 * max(evals[2], 1e-300):
-        raise GeometryError(
-            'landmarks["organ_of_corti"]: the curve is (nearly) straight, it has no principal '
-            f"plane (eigenvalues {evals.tolist()} mm²)"
-        )
-    e1, e2, normal = evecs[:, 2], evecs[:, 1], evecs[:, 0]
-    if np.dot(normal, axis_dir) < 0:  # the out-of-plane coordinate grows towards the apex
-        normal = -normal
-    basis = np.stack([e1, e2])  # (2, 3)
-    oc2 = (oc - origin) @ basis.T  # (k, 2) the projected curve
-    start2 = (start - origin) @ basis.T  # (N, 2)
-    h_start = (start - origin) @ normal  # (N,) the third dimension of the starts
+    # (a) Projection onto the principal plane by eigen-analysis of the curve; (b)-(d) the
+    # target and the middle points; (e) the B-splines sampled at the compartment nodes.
+    origin, basis, normal = _principal_plane(oc, axis[1])
+    middle, target, end = _middle_and_end(oc, start, (origin, basis, normal), cfg.middle_scale)
+    points, n_nodes, length = _sample_bundle(start, middle, end, cfg)
 
-    # (b) The centre of mass of the projected curve: the common target.
-    centre2, _ = _wire_moments(oc2)
-
-    # (c) Middle points: the projected curve scaled down towards the centre of mass.
-    middle2 = centre2 + cfg.middle_scale * (start2 - centre2)
-
-    # (d) The third dimension from the original curve: the middle keeps the height of its
-    # start point; the end takes that of the curve's centre of mass (0 about ``origin``).
-    middle = origin + middle2 @ basis + h_start[:, None] * normal
-    target = origin + centre2 @ basis
-    end = np.broadcast_to(target, start.shape).copy()
-
-    # (e) A quadratic B-spline through the three points, sampled at the compartment nodes.
-    fixed = cfg.fixed_compartments
-    sampled = [
-        sample_fiber(start[i], middle[i], end[i], n_nodes=fixed,
-                     spacing_mm=cfg.compartment_spacing_mm, parametrization=cfg.parametrization)
-        for i in range(cfg.count)
-    ]
-    n_nodes = np.array([len(f) for f, _ in sampled], dtype=np.int64)
-    length = np.array([L for _, L in sampled])
-    points = np.full((cfg.count, int(n_nodes.max()), 3), np.nan)
-    for i, (f, _) in enumerate(sampled):
-        points[i, : len(f)] = f
-
-    # Checks worth a log line: the bounding region and the distance of the target from the axis.
-    lo, hi = cochlea.lumen.points.min(axis=0), cochlea.lumen.points.max(axis=0)
-    nodes = points[np.isfinite(points[..., 0])]
-    outside = int(np.count_nonzero(np.any((nodes < lo) | (nodes > hi), axis=1)))
-    if outside:
-        logger.warning("%d of %d fibre nodes lie outside the bounding box of the lumen", outside, len(nodes))
-    rel = target - axis_point
-    axis_distance = float(np.linalg.norm(rel - np.dot(rel, axis_dir) * axis_dir))
-    tilt = float(np.degrees(np.arccos(np.clip(np.dot(normal, axis_dir), -1.0, 1.0))))
+    axis_distance, tilt = _check_bundle(cochlea, points, target, normal, axis)
     logger.debug(
         "%d fibres, %d-%d nodes, %.2f-%.2f mm; target %.3f mm from the modiolar axis; "
         "principal plane tilted %.1f° from it", cfg.count, n_nodes.min(), n_nodes.max(),
