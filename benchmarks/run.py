@@ -116,7 +116,7 @@ def _bare_mesher():
     from cimodel.pipeline import GenerateConfig, _electrode_surface, _insert_with_margin
     from cimodel.ssm import default_model, default_model_path
     from cimodel.volume.mesher import MeshingOptions, mesh_soup
-    from cimodel.volume.quality import tetrahedron_quality
+    from cimodel.volume.quality import QualityThresholds
     from cimodel.volume.surfaces import ModelSurfaces, SoupOptions, build_surface_soup
 
     model = default_model()
@@ -126,7 +126,7 @@ def _bare_mesher():
     surfaces = ModelSurfaces(cochlea=TriSurface(lumen.points, lumen.faces, {"round_window": lumen.regions["basal_cap"]}),
                              electrode=_electrode_surface(implanted))
     soup = build_surface_soup(surfaces, SoupOptions(box_margin=2.0))
-    opt = MeshingOptions(soup=SoupOptions(box_margin=2.0), quality=tetrahedron_quality, isolate=False)
+    opt = MeshingOptions(soup=SoupOptions(box_margin=2.0), thresholds=QualityThresholds(), isolate=False)
     return lambda: mesh_soup(soup, opt)
 
 

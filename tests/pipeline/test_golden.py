@@ -109,6 +109,8 @@ def test_same_outputs_as_recorded(case, golden, recorded, tmp_path):
     assert now["mesh"]["label_volume_mm3"].keys() == ref["mesh"]["label_volume_mm3"].keys()
     for key, v in ref["mesh"]["label_volume_mm3"].items():
         assert now["mesh"]["label_volume_mm3"][key] == pytest.approx(v, rel=1e-9), key
+    same = now["mesh"]["tetrahedra_sha256"] == ref["mesh"]["tetrahedra_sha256"]
+    print(f"{case}: tetrahedra bit-identical to the recording: {same}")  # shown with -s
     # exact: what the surfaces fix, with the same libraries
     if now["software"] != ref["software"]:
         pytest.skip(f"libraries {now['software']} differ from the recorded {ref['software']}: "

@@ -32,7 +32,7 @@ from scipy.spatial import cKDTree
 from ..errors import ShapeModelError
 from ..geometry.surface import TriSurface
 from ..geometry.vtk_objects import pyvista
-from ..io import read_surface
+from ..io import SURFACE_FORMATS, read_surface
 from ..ssm import default_model
 from ..ssm.model import ShapeLayout, ShapeModel, pca_model
 from ..ssm.procrustes import Alignment, apply_transform, generalised_procrustes
@@ -49,7 +49,7 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-_SURFACE_SUFFIXES = (".stl", ".ply", ".vtk", ".vtp", ".obj")
+_SURFACE_SUFFIXES = tuple(SURFACE_FORMATS.extensions("read"))
 _IMAGE_SUFFIXES = (".nii", ".nii.gz", ".nrrd", ".nhdr", ".mha", ".mhd")
 SEGMENTATION_SUFFIXES = _SURFACE_SUFFIXES + _IMAGE_SUFFIXES
 

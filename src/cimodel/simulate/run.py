@@ -35,14 +35,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+import meshio
 import numpy as np
 
 from .._files import staged_dir
 from .._validation import check_positive
 from .._version import __version__
 from ..errors import CimodelError, ConfigError
+from ..export import read as read_mesh
+from ..export.materials_json import read_materials_json
+from ..fibers.io import read_fibers_csv, read_fibers_vtp
 from ..materials import N_CHANNELS
 from ..volume.mesh import TetMesh
+from . import plots
 from .response import AF_THRESHOLD_V_PER_MM2, FiberResponse, Stimulus, fiber_response
 from .solver import DEFAULT_RTOL, Solution, contact_channels, solve
 
@@ -135,10 +140,6 @@ def load_model(model_dir: str | os.PathLike):
     ConfigError
         If the folder, the mesh or ``materials.json`` is missing.
     """
-    from ..export import read as read_mesh
-    from ..export.materials_json import read_materials_json
-    from ..fibers.io import read_fibers_csv, read_fibers_vtp
-
     d = Path(model_dir)
     if not d.is_dir():
         raise ConfigError(f"model_dir: expected a folder made by 'cimodel generate', got {str(d)!r}")
@@ -324,8 +325,6 @@ def _summary(model_dir, sol: Solution, stimuli, response, current: float, fibers
 
 
 def _write_vtu(path: Path, sol: Solution, stimuli, current: float) -> None:
-    import meshio
-
     data = {f"phi_{s.name}": sol.field(s.active, s.return_to) * current * 1e-3 for s in stimuli}
     m = meshio.Mesh(np.asarray(sol.points), [("tetra", np.asarray(sol.tets))],
                     point_data=data, cell_data={"label": [np.asarray(sol.labels)]})
@@ -369,8 +368,6 @@ def _write_fiber_tables(folder: Path, fibers, response: FiberResponse) -> None:
 
 
 def _write_pictures(folder: Path, sol: Solution, stimuli, response, current: float, fibers) -> None:
-    from . import plots
-
     plots.plot_transimpedance(sol, folder / "transimpedance.png")
     plots.plot_impedance(sol, folder / "impedance.png")
     if response is not None:

@@ -6,9 +6,6 @@ ears) drawn from the parametric generator with seed 2018. It is synthetic: no sc
 
 from __future__ import annotations
 
-from importlib.resources import files
-from pathlib import Path
-
 from .build import DEFAULT_SAMPLES, DEFAULT_SEED, build_model_from_surfaces, build_synthetic_model
 from .metrics import ModelMetrics, model_metrics
 from .model import (
@@ -17,6 +14,8 @@ from .model import (
     ShapeSample,
     WeightsClippedWarning,
     build_shape_model,
+    default_model,
+    default_model_path,
     load_shape_model,
     pca_model,
     shape_vector,
@@ -43,19 +42,3 @@ __all__ = [
     "pca_model",
     "shape_vector",
 ]
-
-
-def default_model_path() -> Path:
-    """Path of the shape model shipped with the package."""
-    return Path(str(files("cimodel") / "data" / "default_ssm.npz"))
-
-
-_DEFAULT: ShapeModel | None = None
-
-
-def default_model() -> ShapeModel:
-    """The shipped default shape model (loaded once per process)."""
-    global _DEFAULT
-    if _DEFAULT is None:
-        _DEFAULT = load_shape_model(default_model_path())
-    return _DEFAULT

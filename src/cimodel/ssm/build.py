@@ -13,7 +13,7 @@ from ..anatomy import DEFAULT_PRIORS, Resolution, sample_cochlea
 from ..anatomy.generator import Cochlea
 from ..errors import ShapeModelError
 from ..geometry.surface import TriSurface
-from ..io.surfaces import read_surface
+from ..io.surfaces import SURFACE_FORMATS, read_surface
 from .model import ShapeLayout, ShapeModel, build_shape_model, pca_model
 from .procrustes import Alignment, generalised_procrustes
 
@@ -66,7 +66,8 @@ def build_synthetic_model(
 
 
 def _surface_files(folder: Path) -> list[Path]:
-    exts = {".stl", ".ply", ".vtk"}
+    """The surface files (of every readable format of :data:`SURFACE_FORMATS`) in ``folder``."""
+    exts = set(SURFACE_FORMATS.extensions("read"))
     files = sorted(p for p in folder.iterdir() if p.suffix.lower() in exts and not p.name.startswith("."))
     return files
 
@@ -90,7 +91,7 @@ def build_model_from_surfaces(
     files = _surface_files(folder)
     if len(files) < 3:
         raise ShapeModelError(
-            f"shapes: expected at least 3 surface files (.stl, .ply, .vtk) in {str(folder)!r}, "
+            f"shapes: expected at least 3 surface files ({', '.join(SURFACE_FORMATS.extensions('read'))}) in {str(folder)!r}, "
             f"found {len(files)}"
         )
     surfaces = [read_surface(f) for f in files]

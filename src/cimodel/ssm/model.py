@@ -16,6 +16,7 @@ import logging
 import os
 import warnings
 from dataclasses import dataclass, field, replace
+from importlib.resources import files
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping, Sequence
@@ -430,8 +431,6 @@ class ShapeModel:
 def load_shape_model(path: str | os.PathLike | None = None) -> ShapeModel:
     """Read a model written by :meth:`ShapeModel.save`; without a path, the default model."""
     if path is None:
-        from . import default_model_path
-
         path = default_model_path()
     path = Path(path)
     if not path.is_file():
@@ -567,3 +566,19 @@ def pca_model(
 def with_metadata(model: ShapeModel, **values: Any) -> ShapeModel:
     """Return a copy of the model with metadata entries added or replaced."""
     return replace(model, metadata={**model.metadata, **values})
+
+
+def default_model_path() -> Path:
+    """Path of the shape model shipped with the package."""
+    return Path(str(files("cimodel") / "data" / "default_ssm.npz"))
+
+
+_DEFAULT: ShapeModel | None = None
+
+
+def default_model() -> ShapeModel:
+    """The shipped default shape model (loaded once per process)."""
+    global _DEFAULT
+    if _DEFAULT is None:
+        _DEFAULT = load_shape_model(default_model_path())
+    return _DEFAULT
