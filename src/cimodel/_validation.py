@@ -2,14 +2,30 @@
 
 from __future__ import annotations
 
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Mapping
 
 import numpy as np
 
 from .errors import ConfigError
 
 __all__ = ["as_points", "as_faces", "as_frames", "as_point", "as_axis", "check_positive", "check_range",
-           "show_value"]
+           "show_value", "set_frozen"]
+
+
+def set_frozen(obj: object, **values: Any) -> None:
+    """Set validated values on a frozen dataclass, read-only.
+
+    Arrays are made read-only (``setflags(write=False)``), mappings become read-only
+    :class:`types.MappingProxyType` views of a copy; other values are set as they are. For
+    the ``__post_init__`` of the project's frozen array dataclasses.
+    """
+    for name, value in values.items():
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
+        elif isinstance(value, Mapping):
+            value = MappingProxyType(dict(value))
+        object.__setattr__(obj, name, value)
 
 
 def show_value(value: object) -> str:

@@ -1,4 +1,11 @@
-"""Entry point and command groups of the ``cimodel`` command line."""
+"""Entry point and command groups of the ``cimodel`` command line.
+
+Each command imports the stages it runs inside its body, not at the top of its module: that
+is the one place cimodel imports inside functions (besides the picture libraries, gmsh and
+``distributed``). ``cimodel --help`` then takes 0.40 s, against 1.45 s to import every stage
+(best of 5, ``/usr/bin/time``, 2-core AMD EPYC, 2026-12-18); every command and every
+``--help`` would pay the difference.
+"""
 
 from __future__ import annotations
 

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from types import MappingProxyType
 from typing import Mapping
 
 import numpy as np
 
-from .._validation import as_faces, as_points, check_positive
+from .._validation import as_faces, as_points, check_positive, set_frozen
 from ..errors import ConfigError
 from .vtk_objects import implicit_distance
 
@@ -199,11 +198,7 @@ class TriSurface:
                 )
             arr.setflags(write=False)
             regs[name] = arr
-        pts.setflags(write=False)
-        fcs.setflags(write=False)
-        object.__setattr__(self, "points", pts)
-        object.__setattr__(self, "faces", fcs)
-        object.__setattr__(self, "regions", MappingProxyType(regs))
+        set_frozen(self, points=pts, faces=fcs, regions=regs)
 
     def __repr__(self) -> str:
         return (

@@ -1,4 +1,8 @@
-"""Pictures of a simulation (matplotlib, Agg, PNG): matrices, curves, the activating function, a slice."""
+"""Pictures of a simulation (matplotlib, Agg, PNG): matrices, curves, the activating function, a slice.
+
+matplotlib (and, through :func:`~cimodel.geometry.vtk_objects.tet_grid`, pyvista) is
+imported on first use, so that the command line starts without it.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..geometry.vtk_objects import tet_grid
 from .response import FiberResponse
 from .solver import Solution
 
@@ -148,8 +153,6 @@ def plot_potential_slice(
     fibers : FiberBundle, optional
         Fibre nodes within 0.3 mm of the plane are drawn as dots.
     """
-    from ..geometry.vtk_objects import tet_grid
-
     plt = _plt()
     from matplotlib.collections import PolyCollection
     from matplotlib.colors import ListedColormap

@@ -61,14 +61,13 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .._validation import check_positive
+from .._validation import check_positive, set_frozen
 from ..errors import ConfigError, GeometryError
 from ..fibers.fibers import FiberBundle
 from .cable import cable_thresholds
@@ -153,13 +152,10 @@ class FiberResponse:
     metadata: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("potentials", "activating_function", "threshold_ma", "polarity",
-                     "peak_node", "sweep_ma", "activated"):
-            a = np.array(getattr(self, name))
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
-        object.__setattr__(self, "stimuli", tuple(self.stimuli))
-        object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
+        arrays = ("potentials", "activating_function", "threshold_ma", "polarity", "peak_node",
+                  "sweep_ma", "activated")
+        set_frozen(self, **{name: np.array(getattr(self, name)) for name in arrays},
+                   stimuli=tuple(self.stimuli), metadata=self.metadata)
 
     def __repr__(self) -> str:
         return (f"FiberResponse(stimuli={[s.name for s in self.stimuli]}, "
@@ -304,6 +300,141 @@ def _af_from_gradient(g: np.ndarray, pts: np.ndarray, n_nodes: np.ndarray, ds: n
     return af
 
 
+def _checked_stimuli(solution: Solution, stimuli: Sequence[Stimulus | int] | None) -> list[Stimulus]:
+    """The stimuli of a response: ``stimuli`` as :class:`Stimulus`, or every solved contact.
+
+    Parameters
+    ----------
+    solution : Solution
+    stimuli : sequence of Stimulus or int, or None
+        An int is a monopolar contact; None is every solved contact, monopolar.
+
+    Returns
+    -------
+    list of Stimulus
+
+    Raises
+    ------
+    ConfigError
+        If no stimulus is given.
+    """
+    if stimuli is None:
+        stims = [Stimulus(int(c)) for c in solution.channels]
+    else:
+        stims = [s if isinstance(s, Stimulus) else Stimulus(int(s)) for s in stimuli]
+    if not stims:
+        raise ConfigError("stimuli: expected at least one stimulus, got none")
+    return stims
+
+
+def _checked_sweep(sweep_ma: np.ndarray | None) -> np.ndarray:
+    """The currents ``(K,) float64`` mA of the spread-of-excitation sweep (default :data:`DEFAULT_SWEEP_MA`).
+
+    Raises
+    ------
+    ConfigError
+        If a current is not finite and positive, or none is given.
+    """
+    sweep = DEFAULT_SWEEP_MA if sweep_ma is None else np.asarray(sweep_ma, dtype=np.float64).ravel()
+    if sweep.size == 0 or not np.all(np.isfinite(sweep)) or np.any(sweep <= 0):
+        raise ConfigError(f"sweep_ma: expected positive currents (mA), got {sweep_ma!r}")
+    return sweep
+
+
+def _recovered_af(solution: Solution, fields: np.ndarray, interp: sp.csr_matrix, mask: np.ndarray,
+                  fibers: FiberBundle, ds: np.ndarray) -> np.ndarray:
+    """AF ``(S, N, C)`` (V/mm² per A) from the recovered gradient of the fields (``method='recovered'``).
+
+    Parameters
+    ----------
+    solution : Solution
+    fields : (n, S) float64, V/A
+        Nodal potential of every stimulus.
+    interp : (n_valid, n) scipy.sparse.csr_matrix
+        P1 interpolation to the valid fibre nodes (:func:`compartment_interpolator`).
+    mask : (N, C) bool
+        The valid fibre nodes, in the row order of ``interp``.
+    fibers : FiberBundle
+    ds : (N,) float64, mm
+        Compartment length of every fibre.
+
+    Returns
+    -------
+    (S, N, C) float64
+        NaN at the end and unused nodes.
+    """
+    n_stim = fields.shape[1]
+    grad = recovered_gradient(solution.points, solution.tets, fields)  # (n, 3, S) V/mm per A
+    at_nodes = (interp @ grad.reshape(len(solution.points), -1)).reshape(-1, 3, n_stim)
+    g = np.full((n_stim, *mask.shape, 3), np.nan)
+    g[:, mask] = np.moveaxis(at_nodes, 2, 0)
+    return _af_from_gradient(g, np.asarray(fibers.points), fibers.n_nodes, ds)
+
+
+def _restrict_to_labels(af: np.ndarray, node_label: np.ndarray, label_names: Mapping[int, str],
+                        af_labels: Sequence[str]) -> np.ndarray:
+    """``af`` with NaN wherever the stencil of a node (it and its neighbours) leaves ``af_labels``.
+
+    Parameters
+    ----------
+    af : (S, N, C) float64
+    node_label : (N, C) int64
+        Label of the tetrahedron holding each fibre node (-1 at unused nodes).
+    label_names : Mapping[int, str]
+    af_labels : sequence of str
+        Label names in which the activating function is kept.
+
+    Returns
+    -------
+    (S, N, C) float64
+
+    Raises
+    ------
+    ConfigError
+        If a name is not a label of the mesh.
+    """
+    names = {str(n) for n in af_labels}
+    unknown = names - set(label_names.values())
+    if unknown:
+        raise ConfigError(
+            f"af_labels: expected label names of the mesh {sorted(label_names.values())}, "
+            f"got {sorted(unknown)}"
+        )
+    inside = np.isin(node_label, [k for k, v in label_names.items() if v in names])
+    ok = inside.copy()
+    ok[:, 1:] &= inside[:, :-1]
+    ok[:, :-1] &= inside[:, 1:]
+    return np.where(ok[None], af, np.nan)
+
+
+def _af_thresholds(af_unit: np.ndarray, af_threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Threshold, polarity and site of excitation of every fibre under the AF criterion.
+
+    Parameters
+    ----------
+    af_unit : (S, N, C) float64, V/mm² per A
+        Activating function per ampere of the injected (+, anodic) current (NaN where unused).
+    af_threshold : float, V/mm²
+
+    Returns
+    -------
+    threshold_ma : (S, N) float64, mA
+        Current at which ``max |AF|`` reaches the threshold (inf if never).
+    polarity : (S, N) <U8
+        ``'anodic'`` where the AF at the peak is positive per ampere, else ``'cathodic'``.
+    peak_node : (S, N) int64
+        Node of the largest ``|AF|``.
+    """
+    absaf = np.where(np.isfinite(af_unit), np.abs(af_unit), -1.0)
+    peak = np.argmax(absaf, axis=2)
+    peak_val = np.take_along_axis(af_unit, peak[..., None], axis=2)[..., 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        threshold_a = np.where(np.isfinite(peak_val) & (peak_val != 0), af_threshold / np.abs(peak_val), np.inf)
+    # AF > 0 per ampere of the injected (+, anodic) current: depolarised by the anodic phase.
+    polarity = np.where(peak_val > 0, "anodic", "cathodic")
+    return threshold_a * 1e3, polarity, peak
+
+
 def fiber_response(
     solution: Solution,
     fibers: FiberBundle,
@@ -376,71 +507,41 @@ def fiber_response(
         raise ConfigError(f"fibers: expected a FiberBundle, got {type(fibers).__name__}")
     current = check_positive(current_ma, "current_ma", unit="mA")
     th = check_positive(af_threshold, "af_threshold", unit="V/mm²")
-    sweep = DEFAULT_SWEEP_MA if sweep_ma is None else np.asarray(sweep_ma, dtype=np.float64).ravel()
-    if sweep.size == 0 or not np.all(np.isfinite(sweep)) or np.any(sweep <= 0):
-        raise ConfigError(f"sweep_ma: expected positive currents (mA), got {sweep_ma!r}")
+    sweep = _checked_sweep(sweep_ma)
     if threshold_model not in ("af", "cable"):
         raise ConfigError(f"threshold_model: expected 'af' or 'cable', got {threshold_model!r}")
     if method not in ("recovered", "difference"):
         raise ConfigError(f"method: expected 'recovered' or 'difference', got {method!r}")
-    if stimuli is None:
-        stims = [Stimulus(int(c)) for c in solution.channels]
-    else:
-        stims = [s if isinstance(s, Stimulus) else Stimulus(int(s)) for s in stimuli]
-    if not stims:
-        raise ConfigError("stimuli: expected at least one stimulus, got none")
+    stims = _checked_stimuli(solution, stimuli)
 
     fields = np.stack([solution.field(s.active, s.return_to) for s in stims], axis=1)  # (n, S) V/A
     interp, mask, cell = compartment_interpolator(solution, fibers)
-    n_fib, n_c = mask.shape
-    unit = np.full((len(stims), n_fib, n_c), np.nan)
+    unit = np.full((len(stims), *mask.shape), np.nan)
     unit[:, mask] = (interp @ fields).T  # V per A at every valid node
     ds = np.asarray(fibers.compartment_length_mm, dtype=np.float64)
     if method == "difference":
         af_unit = _activating_function(unit, fibers.n_nodes, ds, sealed_ends)  # V/mm² per A
     else:
-        grad = recovered_gradient(solution.points, solution.tets, fields)  # (n, 3, S) V/mm per A
-        g = np.full((len(stims), n_fib, n_c, 3), np.nan)
-        g[:, mask] = np.moveaxis((interp @ grad.reshape(len(solution.points), -1)).reshape(-1, 3, len(stims)), 2, 0)
-        af_unit = _af_from_gradient(g, np.asarray(fibers.points), fibers.n_nodes, ds)
+        af_unit = _recovered_af(solution, fields, interp, mask, fibers, ds)
         if sealed_ends:
             ends = _activating_function(unit, fibers.n_nodes, ds, True)
-            rows = np.arange(n_fib)
+            rows = np.arange(mask.shape[0])
             last = np.asarray(fibers.n_nodes) - 1
             af_unit[:, :, 0] = ends[:, :, 0]
             af_unit[:, rows, last] = ends[:, rows, last]
     node_label = np.full(mask.shape, -1, dtype=np.int64)
     node_label[mask] = solution.labels[cell]
     nodes_per_label = {solution.label_names[int(k)]: int(v)
-                 for k, v in zip(*np.unique(node_label[mask], return_counts=True))}
+                       for k, v in zip(*np.unique(node_label[mask], return_counts=True))}
     if af_labels is not None:
-        names = {str(n) for n in af_labels}
-        unknown = names - set(solution.label_names.values())
-        if unknown:
-            raise ConfigError(
-                f"af_labels: expected label names of the mesh {sorted(solution.label_names.values())}, "
-                f"got {sorted(unknown)}"
-            )
-        ids = [k for k, v in solution.label_names.items() if v in names]
-        inside = np.isin(node_label, ids)
-        ok = inside.copy()
-        ok[:, 1:] &= inside[:, :-1]
-        ok[:, :-1] &= inside[:, 1:]
-        af_unit = np.where(ok[None], af_unit, np.nan)
+        af_unit = _restrict_to_labels(af_unit, node_label, solution.label_names, af_labels)
 
-    absaf = np.where(np.isfinite(af_unit), np.abs(af_unit), -1.0)
-    peak = np.argmax(absaf, axis=2)
-    peak_val = np.take_along_axis(af_unit, peak[..., None], axis=2)[..., 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        threshold_a = np.where(np.isfinite(peak_val) & (peak_val != 0), th / np.abs(peak_val), np.inf)
-    # AF > 0 per ampere of the injected (+, anodic) current: depolarised by the anodic phase.
-    polarity = np.where(peak_val > 0, "anodic", "cathodic")
-    threshold_ma = threshold_a * 1e3
+    threshold_ma, polarity, peak = _af_thresholds(af_unit, th)
     if threshold_model == "cable":
         threshold_ma = cable_thresholds(unit, fibers.n_nodes, ds, params=cable_params)
     activated = (threshold_ma[:, :, None] <= sweep[None, None, :]).sum(axis=1).astype(np.int64)
     a = current * 1e-3
-    logger.info("fibre response of %d fibres to %d stimuli at %.3g mA", n_fib, len(stims), current)
+    logger.info("fibre response of %d fibres to %d stimuli at %.3g mA", mask.shape[0], len(stims), current)
     return FiberResponse(
         stimuli=tuple(stims),
         current_ma=current,

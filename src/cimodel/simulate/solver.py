@@ -23,13 +23,17 @@ Formulation (the choices, and why)
   monopolar ground (the implant case electrode is far away). Bipolar stimulation (+I at
   ``j``, −I at ``k``) is the superposition of two monopolar solutions; the outer boundary then
   carries zero net current and serves only as the far-field reference.
-* **Solver.** No factorisation: conjugate gradients preconditioned by one pyamg smoothed-
-  aggregation hierarchy built once for ``K_c`` and reused for every contact (one solve per
-  contact, unit current). CG and the V-cycle are written out here (a few lines each) so that
-  no call in the loop goes through numpy's threaded BLAS: on a loaded 2-core machine
-  ``scipy.sparse.linalg.cg`` with ``ml.aspreconditioner()`` took 20 s for the 12 contacts of
-  the mean patient, this loop 4-6 s (same iterations). The transimpedance matrix ``Z[i, j] = φ(contact i)`` for 1 A at
-  contact ``j`` is symmetric (reciprocity) and positive.
+* **Solver.** No factorisation: scipy's conjugate gradients (``scipy.sparse.linalg.cg``)
+  preconditioned by one V-cycle of a pyamg smoothed-aggregation hierarchy, built once for
+  ``K_c`` and reused for every contact (one solve per contact, unit current), with numpy's
+  BLAS held to one thread (threadpoolctl): on a loaded 2-core machine its threaded dot
+  products and norms cost more than they gain for vectors of ~1e5 entries (with two other
+  busy processes, CG for the 12 contacts of the mean patient took 29-39 s with threaded
+  BLAS, 9-13 s with one thread; scipy's ``cg`` with ``ml.aspreconditioner()``). The
+  V-cycle is the one of ``ml.aspreconditioner(cycle='V')`` without the residual norms that
+  ``ml.solve`` computes around it (see :class:`_VCycle`). The transimpedance matrix
+  ``Z[i, j] = φ(contact i)`` for 1 A at contact ``j`` is symmetric (reciprocity) and
+  positive.
 * **Impedance.** ``Z[j, j]`` is the access (spreading) resistance of contact ``j`` to the
   far ground. The electrode–electrolyte interface (Helmholtz layer, Faradaic processes) is not
   modelled, so measured clinical impedances (5–15 kΩ) are higher.
@@ -45,20 +49,22 @@ import logging
 import re
 import time
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pyamg
 import scipy.sparse as sp
+from scipy.sparse.linalg import LinearOperator, cg
 from skfem import Basis, BilinearForm, ElementTetP1, MeshTet
 from skfem.helpers import dot, grad
+from threadpoolctl import threadpool_limits
 
+from .._validation import set_frozen
 from ..errors import ConfigError, GeometryError
+from ..geometry.tetmesh import TetMesh
 from ..materials.tables import MaterialTable
-from ..volume.mesh import TetMesh, tet_volumes
 
-__all__ = ["Solution", "solve", "contact_channels", "conductivity_per_cell", "DEFAULT_RTOL"]
+__all__ = ["Solution", "solve", "contact_channels", "conductivity_per_cell", "skfem_mesh", "DEFAULT_RTOL"]
 
 logger = logging.getLogger(__name__)
 
@@ -159,13 +165,10 @@ class Solution:
     timing_s: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("points", "tets", "labels", "channels", "contact_labels", "potentials",
-                     "transimpedance", "current_balance", "sigma", "iterations"):
-            a = np.array(getattr(self, name))
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
-        object.__setattr__(self, "label_names", MappingProxyType(dict(self.label_names)))
-        object.__setattr__(self, "timing_s", MappingProxyType(dict(self.timing_s)))
+        arrays = ("points", "tets", "labels", "channels", "contact_labels", "potentials",
+                  "transimpedance", "current_balance", "sigma", "iterations")
+        set_frozen(self, **{name: np.array(getattr(self, name)) for name in arrays},
+                   label_names=self.label_names, timing_s=self.timing_s)
 
     def __repr__(self) -> str:
         return (f"Solution(nodes={len(self.points)}, tets={len(self.tets)}, "
@@ -213,75 +216,70 @@ class Solution:
         return float(z[j, j] + z[k, k] - z[j, k] - z[k, j])
 
 
+def skfem_mesh(points: np.ndarray, tets: np.ndarray) -> MeshTet:
+    """The scikit-fem ``MeshTet`` of nodes ``(n, 3)`` and tetrahedra ``(m, 4)`` (not re-validated).
+
+    Parameters
+    ----------
+    points : (n, 3) float64, mm
+    tets : (m, 4) int64
+
+    Returns
+    -------
+    MeshTet
+    """
+    return MeshTet(np.ascontiguousarray(points.T), np.ascontiguousarray(tets.T), validate=False)
+
+
+@BilinearForm
+def _conduction(u, v, w):
+    """``σ ∇u·∇v``, with σ per element in ``w["sigma"]``."""
+    return w["sigma"] * dot(grad(u), grad(v))
+
+
 def _stiffness(points: np.ndarray, tets: np.ndarray, sigma: np.ndarray) -> sp.csr_matrix:
-    """``K`` (n × n, siemens) for P1 elements; mesh in mm, σ in S/m (hence the 1e-3)."""
-    m = MeshTet(np.ascontiguousarray(points.T), np.ascontiguousarray(tets.T), validate=False)
-    basis = Basis(m, ElementTetP1())
+    """The P1 stiffness matrix ``K`` (n × n, siemens).
 
-    @BilinearForm
-    def conduction(u, v, w):
-        return w["sigma"] * dot(grad(u), grad(v))
+    Parameters
+    ----------
+    points : (n, 3) float64, mm
+    tets : (m, 4) int64
+    sigma : (m,) float64, S/m
+        Conductivity of every tetrahedron.
 
+    Returns
+    -------
+    scipy.sparse.csr_matrix
+        ``1e-3 · ∫ σ ∇ψ_i·∇ψ_j dV`` (the 1e-3 takes mm to m, see the module docstring).
+    """
+    basis = Basis(skfem_mesh(points, tets), ElementTetP1())
     sig = np.broadcast_to(sigma[:, None], (len(tets), basis.X.shape[-1])).copy()
-    return (1e-3 * conduction.assemble(basis, sigma=sig)).tocsr()
+    return (1e-3 * _conduction.assemble(basis, sigma=sig)).tocsr()
 
 
-def _boundary_nodes(tets: np.ndarray) -> np.ndarray:
-    """Nodes on the outer surface: faces that belong to exactly one tetrahedron."""
-    faces = np.concatenate([tets[:, [1, 2, 3]], tets[:, [0, 2, 3]], tets[:, [0, 1, 3]], tets[:, [0, 1, 2]]])
-    faces = np.sort(faces, axis=1).astype(np.int64)
-    n = int(faces.max()) + 1
-    key = (faces[:, 0] * n + faces[:, 1]) * n + faces[:, 2]  # n < 2**21 keeps this in int64
-    if n >= 2**21:
-        _, inv, counts = np.unique(faces, axis=0, return_inverse=True, return_counts=True)
-        return np.unique(faces[counts[inv.ravel()] == 1])
-    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    return np.unique(faces[counts[inv] == 1])
+class _VCycle(LinearOperator):
+    """One V-cycle of a pyamg hierarchy as the preconditioner of ``scipy.sparse.linalg.cg``.
 
+    The same cycle as ``ml.aspreconditioner(cycle='V')``, which runs ``ml.solve(b,
+    maxiter=1)``: that also computes ``‖b‖`` and the residual ``‖b − A x‖`` before and after
+    the cycle, two more fine-level products and three norms per application, for nothing
+    here. Measured on the mean patient (12 contacts, 25 iterations each, one BLAS thread,
+    the same hierarchy, medians of 7 interleaved runs): CG with ``aspreconditioner`` 4.42 s,
+    with this class 3.94 s; with two other busy processes on the 2 cores (medians of 3)
+    7.2 s and 6.3 s. The solutions agree to 1e-15.
 
-def _dot(a: np.ndarray, b: np.ndarray) -> float:
-    # A pairwise sum, not BLAS: numpy's threaded ddot costs more than it gains for vectors of
-    # ~1e5 entries on a loaded machine (2-3x slower CG on 2 busy cores).
-    return float(np.add.reduce(a * b))
-
-
-def _pcg(A, b: np.ndarray, M, rtol: float, maxiter: int) -> tuple[np.ndarray, int, bool]:
-    """Preconditioned conjugate gradients from x = 0; stops at ‖r‖ <= rtol ‖b‖."""
-    x = np.zeros_like(b)
-    r = b.copy()
-    bnorm = np.sqrt(_dot(b, b))
-    if bnorm == 0.0:
-        return x, 0, True
-    z = M @ r
-    p = z.copy()
-    rz = _dot(r, z)
-    for it in range(1, maxiter + 1):
-        q = A @ p
-        alpha = rz / _dot(p, q)
-        x += alpha * p
-        r -= alpha * q
-        if np.sqrt(_dot(r, r)) <= rtol * bnorm:
-            return x, it, True
-        z = M @ r
-        rz_new = _dot(r, z)
-        p *= rz_new / rz
-        p += z
-        rz = rz_new
-    return x, maxiter, False
-
-
-class _VCycle:
-    """One V-cycle of a pyamg hierarchy as a preconditioner ``M @ r``.
-
-    The same cycle as ``ml.aspreconditioner(cycle='V')``, without its per-call residual norm
-    (``np.linalg.norm``, a threaded BLAS call that dominated the cost on a loaded machine).
+    Parameters
+    ----------
+    ml : pyamg.MultilevelSolver
     """
 
     def __init__(self, ml) -> None:
+        A = ml.levels[0].A
+        super().__init__(dtype=A.dtype, shape=A.shape)
         self.ml = ml
 
-    def __matmul__(self, b: np.ndarray) -> np.ndarray:
-        return self._cycle(0, b)
+    def _matvec(self, b: np.ndarray) -> np.ndarray:
+        return self._cycle(0, np.ravel(b))
 
     def _cycle(self, lvl: int, b: np.ndarray) -> np.ndarray:
         levels = self.ml.levels
@@ -294,6 +292,140 @@ class _VCycle:
         x += levels[lvl].P @ coarse
         levels[lvl].postsmoother(A, x, b)
         return x
+
+
+def _requested_channels(all_contacts: Mapping[int, int], channels: Sequence[int] | None) -> list[int]:
+    """The source channels of a solve: ``channels``, checked, or every contact of the mesh.
+
+    Parameters
+    ----------
+    all_contacts : Mapping[int, int]
+        Channel → label id of every contact of the mesh (:func:`contact_channels`).
+    channels : sequence of int or None
+
+    Returns
+    -------
+    list of int
+
+    Raises
+    ------
+    ConfigError
+        If a channel is not a contact of the mesh, repeats, or none is given.
+    """
+    if channels is None:
+        return list(all_contacts)
+    chans = [int(c) for c in channels]
+    bad = [c for c in chans if c not in all_contacts]
+    if bad or not chans or len(set(chans)) != len(chans):
+        raise ConfigError(
+            f"channels: expected distinct contacts of the mesh {list(all_contacts)}, got {list(channels)}"
+        )
+    return chans
+
+
+def _prolongation(tets: np.ndarray, labels: np.ndarray, n: int, contacts: Mapping[int, int],
+                  ground: np.ndarray) -> tuple[sp.csr_matrix, dict[int, int]]:
+    """The prolongation ``P`` (n × n_red) from the reduced unknowns to the mesh nodes.
+
+    Free nodes keep an unknown of their own, the nodes of each contact share one, grounded
+    nodes have none (φ = 0).
+
+    Parameters
+    ----------
+    tets : (m, 4) int64
+    labels : (m,) int32
+    n : int
+        Number of nodes.
+    contacts : Mapping[int, int]
+        Channel → label id of every contact of the mesh.
+    ground : (b,) int64
+        Nodes of the outer boundary.
+
+    Returns
+    -------
+    P : scipy.sparse.csr_matrix
+        One 1 per row of a node with an unknown.
+    column : dict of int to int
+        The reduced unknown (column of ``P``) of every contact channel.
+
+    Raises
+    ------
+    GeometryError
+        If two contacts share nodes, or a contact touches the outer boundary.
+    """
+    owner = np.full(n, -1, dtype=np.int64)  # index into `channels` of each contact node
+    channels = list(contacts)
+    for ci, ch in enumerate(channels):
+        nodes = np.unique(tets[labels == contacts[ch]])
+        if np.any(owner[nodes] >= 0):
+            other = channels[int(owner[nodes][owner[nodes] >= 0][0])]
+            raise GeometryError(f"mesh: contacts {other} and {ch} share nodes; expected separate bodies")
+        owner[nodes] = ci
+    is_ground = np.zeros(n, dtype=bool)
+    is_ground[ground] = True
+    touching = sorted({channels[int(c)] for c in owner[is_ground & (owner >= 0)]})
+    if touching:
+        raise GeometryError(
+            f"mesh: contact(s) {touching} touch the outer (grounded) boundary; expected contacts "
+            "inside the volume"
+        )
+    free = ~is_ground & (owner < 0)
+    n_free = int(free.sum())
+    col = np.full(n, -1, dtype=np.int64)
+    col[free] = np.arange(n_free)
+    col[owner >= 0] = n_free + owner[owner >= 0]
+    rows = np.flatnonzero(col >= 0)
+    P = sp.csr_matrix((np.ones(len(rows)), (rows, col[rows])), shape=(n, n_free + len(channels)))
+    return P, {ch: n_free + ci for ci, ch in enumerate(channels)}
+
+
+def _unit_current_solves(Kc: sp.csr_matrix, sources: Mapping[int, int], rtol: float,
+                         maxiter: int) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Solve ``K_c x = e_s`` (1 A into unknown ``s``) for every source, by AMG-preconditioned CG.
+
+    Parameters
+    ----------
+    Kc : (r, r) scipy.sparse.csr_matrix
+        The reduced stiffness matrix (siemens).
+    sources : Mapping[int, int]
+        Channel → reduced unknown of each source contact, in the order of the solutions.
+    rtol : float
+        Relative residual at which CG stops.
+    maxiter : int
+        Iteration limit per solve.
+
+    Returns
+    -------
+    x : (r, k) float64, V/A
+        One solution per source.
+    iterations : (k,) int64
+    t_preconditioner, t_solve : float
+        Seconds spent building the hierarchy and in CG.
+    """
+    x = np.zeros((Kc.shape[0], len(sources)))
+    iterations = np.zeros(len(sources), dtype=np.int64)
+
+    def _count(_xk: np.ndarray) -> None:  # CG's callback, once per iteration of solve j
+        iterations[j] += 1
+
+    with threadpool_limits(limits=1, user_api="blas"):  # see the module docstring, "Solver"
+        t0 = time.perf_counter()
+        # splu on the coarsest level: the default dense pseudo-inverse is a BLAS product per
+        # V-cycle.
+        ml = pyamg.smoothed_aggregation_solver(Kc, symmetry="hermitian", max_coarse=500,
+                                               coarse_solver="splu")
+        M = _VCycle(ml)
+        t_pc = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for j, (ch, s) in enumerate(sources.items()):
+            b = np.zeros(Kc.shape[0])
+            b[s] = 1.0
+            x[:, j], info = cg(Kc, b, rtol=rtol, atol=0.0, maxiter=maxiter, M=M, callback=_count)
+            if info:
+                logger.warning("CG for contact %d did not reach rtol %.1e in %d iterations",
+                               ch, rtol, maxiter)
+        t_solve = time.perf_counter() - t0
+    return x, iterations, t_pc, t_solve
 
 
 def solve(
@@ -342,85 +474,26 @@ def solve(
         raise ConfigError(
             f"mesh: expected contact labels named contact_k, got labels {dict(mesh.label_names)}"
         )
-    if channels is None:
-        chans = list(all_contacts)
-    else:
-        chans = [int(c) for c in channels]
-        bad = [c for c in chans if c not in all_contacts]
-        if bad or not chans or len(set(chans)) != len(chans):
-            raise ConfigError(
-                f"channels: expected distinct contacts of the mesh {list(all_contacts)}, got {list(channels)}"
-            )
-    points = np.asarray(mesh.points)
-    tets = np.asarray(mesh.tets).copy()
-    neg = tet_volumes(points, tets) < 0
+    chans = _requested_channels(all_contacts, channels)
+    points = mesh.points
+    tets = np.array(mesh.tets)
+    neg = mesh.volumes < 0
     tets[neg] = tets[neg][:, [0, 2, 1, 3]]
     sigma = conductivity_per_cell(mesh, materials)
-    n = len(points)
 
     t0 = time.perf_counter()
     K = _stiffness(points, tets, sigma)
     t_asm = time.perf_counter() - t0
-
-    # Prolongation: free nodes -> own unknown; contact nodes -> one unknown per contact;
-    # grounded nodes -> no column (φ = 0).
-    ground = _boundary_nodes(tets)
-    owner = np.full(n, -1, dtype=np.int64)  # contact index (into contact_list) of each node
-    contact_list = list(all_contacts)
-    for ci, ch in enumerate(contact_list):
-        nodes = np.unique(tets[mesh.labels == all_contacts[ch]])
-        if np.any(owner[nodes] >= 0):
-            other = contact_list[int(owner[nodes][owner[nodes] >= 0][0])]
-            raise GeometryError(f"mesh: contacts {other} and {ch} share nodes; expected separate bodies")
-        owner[nodes] = ci
-    is_ground = np.zeros(n, dtype=bool)
-    is_ground[ground] = True
-    touching = sorted({contact_list[int(c)] for c in owner[is_ground & (owner >= 0)]})
-    if touching:
-        raise GeometryError(
-            f"mesh: contact(s) {touching} touch the outer (grounded) boundary; expected contacts "
-            "inside the volume"
-        )
-    free = ~is_ground & (owner < 0)
-    n_free = int(free.sum())
-    col = np.full(n, -1, dtype=np.int64)
-    col[free] = np.arange(n_free)
-    col[owner >= 0] = n_free + owner[owner >= 0]
-    rows = np.flatnonzero(col >= 0)
-    n_red = n_free + len(contact_list)
-    P = sp.csr_matrix((np.ones(len(rows)), (rows, col[rows])), shape=(n, n_red))
-    Kc = (P.T @ K @ P).tocsr()
-
-    t0 = time.perf_counter()
-    # splu on the coarsest level: the default dense pseudo-inverse is a threaded BLAS product
-    # per V-cycle, slow on a loaded machine.
-    ml = pyamg.smoothed_aggregation_solver(Kc, symmetry="hermitian", max_coarse=500, coarse_solver="splu")
-    M = _VCycle(ml)
-    t_pc = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    pots = np.zeros((n, len(chans)), dtype=np.float64)
-    iters = np.zeros(len(chans), dtype=np.int64)
-    balance = np.zeros(len(chans), dtype=np.float64)
-    for j, ch in enumerate(chans):
-        b = np.zeros(n_red)
-        b[n_free + contact_list.index(ch)] = 1.0  # 1 A into the contact's single unknown
-        x, its, ok = _pcg(Kc, b, M, rtol, maxiter)
-        if not ok:
-            logger.warning("CG for contact %d did not reach rtol %.1e in %d iterations", ch, rtol, maxiter)
-        phi = P @ x
-        pots[:, j] = phi
-        iters[j] = its
-        # Current leaving through the ground: minus the reaction of the Dirichlet rows.
-        balance[j] = -float((K[ground] @ phi).sum()) / 1.0
-    t_solve = time.perf_counter() - t0
-
-    contact_cols = [n_free + contact_list.index(ch) for ch in chans]
-    node_of_contact = [int(np.flatnonzero(col == c)[0]) for c in contact_cols]
-    Z = pots[node_of_contact, :]
+    ground = np.unique(mesh.facets[mesh.boundary_facets])
+    P, column = _prolongation(tets, mesh.labels, len(points), all_contacts, ground)
+    sources = {ch: column[ch] for ch in chans}
+    x, iters, t_pc, t_solve = _unit_current_solves((P.T @ K @ P).tocsr(), sources, rtol, maxiter)
+    pots = P @ x
+    # Current leaving through the ground: minus the reaction of the Dirichlet rows.
+    balance = -np.asarray(K[ground] @ pots).sum(axis=0)
     logger.info(
         "solved %d contacts on %d nodes / %d tets: assembly %.2f s, AMG %.2f s, CG %.2f s (%s its)",
-        len(chans), n, len(tets), t_asm, t_pc, t_solve, iters.tolist(),
+        len(chans), len(points), len(tets), t_asm, t_pc, t_solve, iters.tolist(),
     )
     return Solution(
         points=points,
@@ -430,7 +503,7 @@ def solve(
         channels=np.asarray(chans, dtype=np.int64),
         contact_labels=np.asarray([all_contacts[c] for c in chans], dtype=np.int64),
         potentials=pots,
-        transimpedance=Z,
+        transimpedance=x[list(sources.values()), :],
         current_balance=balance,
         sigma=sigma,
         iterations=iters,

@@ -19,12 +19,14 @@ Lengths are in mm (converted to m inside), ρ in Ω·m, I in A, φ in V.
 from __future__ import annotations
 
 import numpy as np
-from skfem import Basis, ElementTetP1, MeshTet
+from skfem import Basis, ElementTetP1
 
 from .._validation import as_points, check_positive
 from ..errors import ConfigError, MeshingError
 from ..geometry.gmsh_session import gmsh_session
-from ..volume.mesh import TetMesh, tet_volumes
+from ..geometry.quality import tet_volumes
+from ..geometry.tetmesh import TetMesh
+from .solver import skfem_mesh
 
 __all__ = ["sphere_mesh", "ball_with_electrodes", "sphere_potential", "l2_error"]
 
@@ -115,20 +117,9 @@ def sphere_mesh(
             xmin, _, _, xmax, _, _ = gmsh.model.getBoundingBox(3, tag)
             ext = 0.5 * (xmax - xmin)
             lab_of[tag] = shell_labels[int(np.argmin([abs(ext - r) for r in radii]))]
-        set_option("Mesh.MeshSizeExtendFromBoundary", 0)
-        set_option("Mesh.MeshSizeFromPoints", 0)
-        set_option("Mesh.MeshSizeFromCurvature", 0)
-        set_option("Mesh.Algorithm3D", 1)
         fld = gmsh.model.mesh.field.add("MathEval")
         gmsh.model.mesh.field.setString(fld, "F", f"{f}*({0.25 * a}+0.1*Sqrt(x*x+y*y+z*z))")
-        gmsh.model.mesh.field.setAsBackgroundMesh(fld)
-        try:
-            gmsh.model.mesh.generate(3)
-        except Exception as exc:  # gmsh raises a bare Exception
-            raise MeshingError(f"sphere_mesh: gmsh failed ({exc})") from exc
-        points, tets_a, labels_a = _gmsh_tets(gmsh, lab_of)
-    present = {int(k): names[int(k)] for k in np.unique(labels_a)}
-    return TetMesh(points=points, tets=tets_a, labels=labels_a, label_names=present)
+        return _generate(gmsh, set_option, fld, lab_of, names, "sphere_mesh")
 
 
 def l2_error(solution, channel: int, exact, *, r_min_mm: float) -> float:
@@ -147,8 +138,7 @@ def l2_error(solution, channel: int, exact, *, r_min_mm: float) -> float:
     pts, tets = solution.points, solution.tets
     cent = pts[tets].mean(axis=1)
     sel = np.flatnonzero(np.linalg.norm(cent, axis=1) > r_min_mm)
-    m = MeshTet(np.ascontiguousarray(pts.T), np.ascontiguousarray(tets.T), validate=False)
-    basis = Basis(m, ElementTetP1(), elements=sel, intorder=4)
+    basis = Basis(skfem_mesh(pts, tets), ElementTetP1(), elements=sel, intorder=4)
     uh = np.asarray(basis.interpolate(solution.potentials[:, solution.column(channel)]))
     x = np.asarray(basis.global_coordinates())
     ue = exact(np.sqrt((x**2).sum(axis=0)))
@@ -203,9 +193,6 @@ def ball_with_electrodes(
                 lab_of[tag] = 1
             else:
                 lab_of[tag] = 4 + int(np.argmin(np.linalg.norm(c - mid, axis=1)))
-        set_option("Mesh.MeshSizeExtendFromBoundary", 0)
-        set_option("Mesh.MeshSizeFromPoints", 0)
-        set_option("Mesh.MeshSizeFromCurvature", 0)
         surfs = [t for _, t in gmsh.model.getBoundary([(3, e) for e in lab_of if lab_of[e] > 1],
                                                       oriented=False)]
         dist = gmsh.model.mesh.field.add("Distance")
@@ -216,14 +203,48 @@ def ball_with_electrodes(
         gmsh.model.mesh.field.setNumber(thr, "SizeMax", h)
         gmsh.model.mesh.field.setNumber(thr, "DistMin", 0.0)
         gmsh.model.mesh.field.setNumber(thr, "DistMax", R / 2)
-        gmsh.model.mesh.field.setAsBackgroundMesh(thr)
-        try:
-            gmsh.model.mesh.generate(3)
-        except Exception as exc:  # gmsh raises a bare Exception
-            raise MeshingError(f"ball_with_electrodes: gmsh failed ({exc})") from exc
-        points, tets, labels = _gmsh_tets(gmsh, lab_of)
-    names = {1: "bone", **{4 + i: f"contact_{i + 1}" for i in range(len(c))}}
-    return TetMesh(points=points, tets=tets, labels=labels, label_names=names)
+        names = {1: "bone", **{4 + i: f"contact_{i + 1}" for i in range(len(c))}}
+        return _generate(gmsh, set_option, thr, lab_of, names, "ball_with_electrodes")
+
+
+def _generate(gmsh, set_option, size_field: int, lab_of: dict[int, int], names: dict[int, str],
+              caller: str) -> TetMesh:
+    """Mesh the current gmsh model with ``size_field`` as the only element size; read it back.
+
+    Parameters
+    ----------
+    gmsh, set_option
+        What :func:`~cimodel.geometry.gmsh_session.gmsh_session` yields.
+    size_field : int
+        Tag of the gmsh field that gives the element size everywhere.
+    lab_of : dict of int to int
+        Label of every gmsh volume.
+    names : dict of int to str
+        Name of every label (those that occur are kept).
+    caller : str
+        Named in the error message.
+
+    Returns
+    -------
+    TetMesh
+
+    Raises
+    ------
+    MeshingError
+        If gmsh fails.
+    """
+    set_option("Mesh.MeshSizeExtendFromBoundary", 0)
+    set_option("Mesh.MeshSizeFromPoints", 0)
+    set_option("Mesh.MeshSizeFromCurvature", 0)
+    set_option("Mesh.Algorithm3D", 1)
+    gmsh.model.mesh.field.setAsBackgroundMesh(size_field)
+    try:
+        gmsh.model.mesh.generate(3)
+    except Exception as exc:  # gmsh raises a bare Exception
+        raise MeshingError(f"{caller}: gmsh failed ({exc})") from exc
+    points, tets, labels = _gmsh_tets(gmsh, lab_of)
+    present = {int(k): names[int(k)] for k in np.unique(labels)}
+    return TetMesh(points=points, tets=tets, labels=labels, label_names=present)
 
 
 def _gmsh_tets(gmsh, lab_of: dict[int, int]):

@@ -66,6 +66,13 @@ def remesh_surface(
     MeshingError
         If gmsh cannot re-parametrise or mesh the surface, or the result of a closed input
         is not closed.
+
+    Notes
+    -----
+    About 100 lines of code in one function, one gmsh session from start to end: it is not
+    called by the pipeline and is kept as it is, not split, until the meshing work (surface
+    sizing for first-time-right meshing) decides whether it, MMG or gmsh's own remeshing
+    stays.
     """
     if not isinstance(surface, TriSurface):
         raise ConfigError(f"surface: expected a TriSurface, got {type(surface).__name__}")

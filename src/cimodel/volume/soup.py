@@ -15,7 +15,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .._validation import as_faces, as_points, check_positive, check_range
+from .._validation import as_faces, as_points, check_positive, check_range, set_frozen
 from ..errors import ConfigError
 from ..geometry.intersections import IntersectionReport
 from ..geometry.surface import TriSurface
@@ -120,12 +120,7 @@ class ElectrodeSurface:
                     f"contact_channel: expected channels >= 1, got [{channel.min()}, "
                     f"{channel.max()}]"
                 )
-        for a in (pts, fcs, fb, channel):
-            a.setflags(write=False)
-        object.__setattr__(self, "points", pts)
-        object.__setattr__(self, "faces", fcs)
-        object.__setattr__(self, "face_bodies", fb)
-        object.__setattr__(self, "contact_channel", channel)
+        set_frozen(self, points=pts, faces=fcs, face_bodies=fb, contact_channel=channel)
 
     @property
     def n_contacts(self) -> int:
@@ -270,13 +265,8 @@ class SurfaceSoup:
         missing = sorted(set(np.unique(sides).tolist()) - set(labels) - {OUTSIDE})
         if missing:
             raise ConfigError(f"body_label: no label for body instances {missing}")
-        for a in (pts, fcs, sides):
-            a.setflags(write=False)
-        object.__setattr__(self, "points", pts)
-        object.__setattr__(self, "faces", fcs)
-        object.__setattr__(self, "sides", sides)
-        object.__setattr__(self, "body_label", MappingProxyType(labels))
-        object.__setattr__(self, "timings", MappingProxyType(dict(self.timings)))
+        set_frozen(self, points=pts, faces=fcs, sides=sides, body_label=labels,
+                   timings=self.timings)
 
     def __repr__(self) -> str:
         return (
