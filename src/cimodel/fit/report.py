@@ -10,6 +10,7 @@ import SimpleITK as sitk
 
 from ..anatomy.generator import Cochlea
 from ..geometry.surface import TriSurface
+from ..geometry.vtk_objects import polydata
 
 __all__ = ["plot_slices"]
 
@@ -18,8 +19,6 @@ _AXES = ("x", "y", "z")
 
 def _section(surface: TriSurface, axis: int, value: float) -> list[np.ndarray]:
     """Line segments ``(2, 3)`` where the plane ``coord[axis] = value`` cuts the surface."""
-    from ..geometry.vtk_objects import polydata
-
     normal = np.zeros(3)
     normal[axis] = 1.0
     origin = np.zeros(3)

@@ -26,6 +26,7 @@ from scipy.special import erf
 from .._validation import check_positive, check_range
 from ..anatomy.generator import Cochlea
 from ..errors import ConfigError
+from ..geometry.vtk_objects import polydata, pyvista
 from ..ssm import default_model
 
 __all__ = ["SyntheticCT", "synthetic_ct", "random_pose", "FLUID_HU", "BONE_HU", "SOFT_TISSUE_HU"]
@@ -100,8 +101,7 @@ def default_psf_fwhm(voxel_mm: float) -> float:
 
 def _fine_lumen_fraction(lumen_pv, lo: np.ndarray, hi: np.ndarray, h: float):
     """Binary lumen mask on a fine grid covering ``[lo, hi]`` (physical mm)."""
-    import pyvista as pv
-
+    pv = pyvista()
     dims = np.ceil((hi - lo) / h).astype(int) + 1
     ref = pv.ImageData(dimensions=tuple(int(d) for d in dims), spacing=(h, h, h), origin=tuple(lo))
     mask = lumen_pv.voxelize_binary_mask(reference_volume=ref, foreground_value=1, background_value=0)
@@ -147,7 +147,6 @@ def synthetic_ct(
     -------
     SyntheticCT
     """
-    from ..geometry.vtk_objects import polydata
     check_range(voxel_mm, "voxel_mm", 0.05, 1.0, unit="mm")
     check_range(noise_hu, "noise_hu", 0.0, 1000.0, unit="HU")
     check_range(max_rotation_deg, "max_rotation_deg", 0.0, 180.0, unit="deg")
