@@ -449,3 +449,18 @@ def test_soup_is_on_a_fine_grid_and_blind_to_last_bit_differences(full_case):
     b = build_surface_soup(ModelSurfaces(TriSurface(co_pts, co.faces, co.regions),
                                          ElectrodeSurface(el_pts, el.faces, el.face_bodies)), opt)
     assert np.array_equal(a.points, b.points) and np.array_equal(a.faces, b.faces)
+
+
+def test_the_meshing_child_imports_no_scipy():
+    """The meshing child compiles every module it imports after numpy and gmsh from source
+    (see _fill_isolated); importing the mesher must not pull scipy in (it cost 0.9 s a mesh)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy, gmsh; before = set(sys.modules); import cimodel.volume.mesher; "
+            "new = [m for m in sys.modules if m not in before]; "
+            "print(len(new), any(m.split('.')[0] == 'scipy' for m in new))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    n_new, scipy_loaded = out.stdout.split()
+    assert scipy_loaded == "False", out.stdout
+    assert int(n_new) < 60, out.stdout  # cimodel's own modules and a few of the standard library's

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshingError
 
@@ -13,6 +11,12 @@ __all__ = ["vertex_components", "edge_loops"]
 
 def vertex_components(n: int, edges: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Connected-component id of every vertex in ``mask`` over ``edges`` (-1 elsewhere)."""
+    # scipy is imported here, not with the module: the volume mesher's fresh process imports
+    # this module and compiles from source every module imported after numpy and gmsh (see
+    # cimodel.volume.mesher._fill_isolated); scipy.sparse there cost 0.9 s per mesh.
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     keep = mask[edges[:, 0]] & mask[edges[:, 1]]
     e = edges[keep]
     graph = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))

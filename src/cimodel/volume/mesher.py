@@ -183,7 +183,8 @@ class MeshReport:
     label_quality : Mapping[str, QualityStats]
         Per label.
     quality_measure : str
-        The measure used (:data:`QUALITY_MEASURE`).
+        Formula of the measure the thresholds bound (``QualityThresholds.formula``:
+        :data:`QUALITY_MEASURE` by default, ``"Q_tet (eq. 6)"`` in the pipeline).
     optimizers_run : tuple of str
         Extra optimisation passes that were needed (empty if the first mesh was good).
     intersections : IntersectionReport or None

@@ -52,7 +52,7 @@ def remesh_surface(
     feature_angle : float, degrees
         Dihedral angle above which an edge is kept as a feature curve (default 40).
     keep_if_quality : float, optional
-        If given and every triangle already has a quality (:func:`triangle_quality`) of at
+        If given and every triangle already has a quality (:func:`~cimodel.geometry.quality.triangle_mean_ratio`) of at
         least this, the surface is returned unchanged.
 
     Returns

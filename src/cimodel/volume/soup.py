@@ -80,9 +80,9 @@ class ElectrodeSurface:
         ``(body behind, body in front)`` of each triangle: the normal (right-hand rule on
         ``faces``) points away from the first body and into the second.
     contact_channel : (n_contacts,) int64
-        Stimulation channel (1 .. 12) of each contact; both contacts of a paired channel
-        get the label ``contact_<channel>``. Default: contact ``k`` is channel ``k``, which
-        needs at most 12 contacts.
+        Stimulation channel (>= 1, from the electrode design) of each contact; both
+        contacts of a paired channel get the label ``contact_<channel>`` (label id
+        ``3 + channel``). Default: contact ``k`` is channel ``k``.
     """
 
     points: np.ndarray
