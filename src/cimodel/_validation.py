@@ -10,7 +10,13 @@ import numpy as np
 from .errors import ConfigError
 
 __all__ = ["as_points", "as_faces", "as_frames", "as_point", "as_axis", "check_positive", "check_range",
-           "show_value", "set_frozen"]
+           "show_value", "read_only", "set_frozen"]
+
+
+def read_only(a: np.ndarray) -> np.ndarray:
+    """Mark ``a`` read-only (``setflags(write=False)``) and return it."""
+    a.setflags(write=False)
+    return a
 
 
 def set_frozen(obj: object, **values: Any) -> None:
@@ -22,7 +28,7 @@ def set_frozen(obj: object, **values: Any) -> None:
     """
     for name, value in values.items():
         if isinstance(value, np.ndarray):
-            value.setflags(write=False)
+            read_only(value)
         elif isinstance(value, Mapping):
             value = MappingProxyType(dict(value))
         object.__setattr__(obj, name, value)

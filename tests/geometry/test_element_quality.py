@@ -93,5 +93,12 @@ def test_tet_mesh_caches_measures_and_facets():
     np.testing.assert_array_equal(shared, [1, 2, 3])
     assert mesh.t2f[0, 0] not in mesh.boundary_facets
     np.testing.assert_array_equal(mesh.labelled(2), [1])
+    # every measure computed once and kept
+    assert mesh.element_quality("q_tet") is mesh.quality
+    edge = mesh.element_quality("volume_length")
+    assert edge is mesh.element_quality("volume_length")
+    np.testing.assert_array_equal(edge, tet_volume_length_ratio(mesh.points, mesh.tets))
+    with pytest.raises(ConfigError, match="measure: expected one of"):
+        mesh.element_quality("aspect")
     with pytest.raises(ConfigError, match="label_names: no name given"):
         TetMesh(pts, [[0, 1, 2, 3]], [7], {1: "bone"})

@@ -74,7 +74,7 @@ from typing import Any, Literal, Mapping
 import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 
-from .._validation import as_point, as_points
+from .._validation import as_point, as_points, read_only
 from .._version import __version__
 from ..anatomy.generator import Cochlea
 from ..anatomy.measures import cochlear_angles
@@ -312,16 +312,16 @@ class FiberBundle:
         valid = np.arange(pts.shape[1])[None, :] < nn[:, None]
         if not np.all(np.isfinite(pts[valid])):
             raise ConfigError("points: expected finite values at the first n_nodes nodes of each fibre")
-        object.__setattr__(self, "points", _frozen(pts))
-        object.__setattr__(self, "n_nodes", _frozen(nn))
+        object.__setattr__(self, "points", read_only(pts))
+        object.__setattr__(self, "n_nodes", read_only(nn))
         for name in ("start", "middle", "end"):
             arr = np.array(as_points(getattr(self, name), name, n=n))
-            object.__setattr__(self, name, _frozen(arr))
+            object.__setattr__(self, name, read_only(arr))
         for name in ("oc_fraction", "angle_deg", "cf_hz", "length_mm", "compartment_length_mm"):
             arr = np.array(getattr(self, name), dtype=np.float64)
             if arr.shape != (n,):
                 raise ConfigError(f"{name}: expected an array of shape ({n},), got shape {arr.shape}")
-            object.__setattr__(self, name, _frozen(arr))
+            object.__setattr__(self, name, read_only(arr))
         object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
 
     def __repr__(self) -> str:
@@ -345,11 +345,6 @@ class FiberBundle:
         if not _is_int(i) or not -self.count <= i < self.count:
             raise ConfigError(f"i: expected a fibre index in [0, {self.count}), got {i!r}")
         return self.points[i, : self.n_nodes[i]].copy()
-
-
-def _frozen(arr: np.ndarray) -> np.ndarray:
-    arr.setflags(write=False)
-    return arr
 
 
 # --------------------------------------------------------------------------- the spline

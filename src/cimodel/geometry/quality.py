@@ -33,6 +33,7 @@ import numpy as np
 
 from .._validation import as_faces, as_points, check_range
 from ..errors import ConfigError
+from .surface import triangle_areas
 
 __all__ = [
     "tet_volumes",
@@ -172,7 +173,7 @@ def tet_volume_length_ratio(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
 
 def _triangle_corners(points: np.ndarray, faces: np.ndarray):
     a, b, c = (points[faces[:, i]] for i in range(3))
-    return a, b, c, 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    return a, b, c, triangle_areas(points, faces)
 
 
 def triangle_mean_ratio(points: np.ndarray, faces: np.ndarray) -> np.ndarray:

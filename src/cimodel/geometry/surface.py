@@ -13,7 +13,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .._validation import as_faces, as_points, check_positive, set_frozen
+from .._validation import as_faces, as_points, check_positive, read_only, set_frozen
 from ..errors import ConfigError
 from .vtk_objects import implicit_distance
 
@@ -210,7 +210,7 @@ class TriSurface:
     @cached_property
     def face_areas(self) -> np.ndarray:
         """Area of every face ``(m,)`` mm²."""
-        return _frozen(triangle_areas(self.points, self.faces))
+        return read_only(triangle_areas(self.points, self.faces))
 
     @cached_property
     def face_normals(self) -> np.ndarray:
@@ -218,12 +218,12 @@ class TriSurface:
         a, b, c = (self.points[self.faces[:, i]] for i in range(3))
         n = np.cross(b - a, c - a)
         norm = np.linalg.norm(n, axis=1, keepdims=True)
-        return _frozen(n / np.where(norm > 0, norm, 1.0))
+        return read_only(n / np.where(norm > 0, norm, 1.0))
 
     @cached_property
     def vertex_normals(self) -> np.ndarray:
         """Area-weighted unit normal of every vertex ``(n, 3)`` (see :func:`vertex_normals`)."""
-        return _frozen(vertex_normals(self.points, self.faces))
+        return read_only(vertex_normals(self.points, self.faces))
 
     @property
     def area(self) -> float:
@@ -238,7 +238,7 @@ class TriSurface:
     # ---------------------------------------------------------------- cached topology
     @cached_property
     def _edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return tuple(_frozen(a) for a in unique_edges(self.faces))
+        return tuple(read_only(a) for a in unique_edges(self.faces))
 
     @property
     def edges_unique(self) -> np.ndarray:
@@ -313,7 +313,3 @@ class TriSurface:
         faces = self.faces if np.linalg.det(m[:3, :3]) > 0 else self.faces[:, ::-1]
         return replace(self, points=pts, faces=faces)
 
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a

@@ -13,16 +13,12 @@ from typing import Mapping
 
 import numpy as np
 
-from .._validation import as_faces, as_points, set_frozen
+from .._validation import as_faces, as_points, read_only, set_frozen
 from ..errors import ConfigError
-from .quality import tet_volumes, tetrahedron_quality
+from .quality import TET_MEASURES, tet_volumes
 
 __all__ = ["TetMesh"]
 
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, repr=False, eq=False)
@@ -67,12 +63,36 @@ class TetMesh:
     @cached_property
     def volumes(self) -> np.ndarray:
         """Signed volume of every tetrahedron ``(m,)`` mm³ (cached, read-only)."""
-        return _frozen(tet_volumes(self.points, self.tets))
+        return read_only(tet_volumes(self.points, self.tets))
 
-    @cached_property
+    @property
     def quality(self) -> np.ndarray:
         """:math:`Q_\\text{tet}` (eq. 6) of every tetrahedron ``(m,)`` (cached, read-only)."""
-        return _frozen(tetrahedron_quality(self.points, self.tets))
+        return self.element_quality("q_tet")
+
+    @cached_property
+    def _qualities(self) -> dict[str, np.ndarray]:
+        return {}
+
+    def element_quality(self, measure: str = "q_tet") -> np.ndarray:
+        """One quality measure of every tetrahedron ``(m,)``, computed once per measure.
+
+        Parameters
+        ----------
+        measure : str
+            A key of :data:`~cimodel.geometry.quality.TET_MEASURES` (``"q_tet"``, eq. 6, or
+            ``"volume_length"``).
+
+        Returns
+        -------
+        (m,) float64
+            Read-only.
+        """
+        if measure not in TET_MEASURES:
+            raise ConfigError(f"measure: expected one of {sorted(TET_MEASURES)}, got {measure!r}")
+        if measure not in self._qualities:
+            self._qualities[measure] = read_only(TET_MEASURES[measure](self.points, self.tets))
+        return self._qualities[measure]
 
     @cached_property
     def _facets(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -80,13 +100,13 @@ class TetMesh:
         n = len(self.points)
         if n >= 2**21:  # the packed key below would overflow int64
             uniq, inv, counts = np.unique(f, axis=0, return_inverse=True, return_counts=True)
-            return _frozen(uniq), _frozen(counts), _frozen(inv.reshape(-1, 4))
+            return read_only(uniq), read_only(counts), read_only(inv.reshape(-1, 4))
         # One int64 key per sorted row, ordered as the rows: 8-9x faster than
         # np.unique(axis=0) (0.19 s against 1.67 s on the mean patient), same arrays.
         key = (f[:, 0] * n + f[:, 1]) * n + f[:, 2]
         _, first, inv, counts = np.unique(key, return_index=True, return_inverse=True,
                                           return_counts=True)
-        return _frozen(f[first]), _frozen(counts), _frozen(inv.reshape(-1, 4))
+        return read_only(f[first]), read_only(counts), read_only(inv.reshape(-1, 4))
 
     @property
     def facets(self) -> np.ndarray:

@@ -37,7 +37,7 @@ def model_label_names(n_channels: int) -> Mapping[int, str]:
     """
     if isinstance(n_channels, bool) or not isinstance(n_channels, int) or n_channels < 0:
         raise ConfigError(f"n_channels: expected a non-negative integer, got {n_channels!r}")
-    return MappingProxyType({**BULK_LABELS, **{3 + k: f"contact_{k}" for k in range(1, n_channels + 1)}})
+    return MappingProxyType({lab: label_name(lab) for lab in range(1, 4 + n_channels)})
 
 
 def label_name(label: int) -> str:

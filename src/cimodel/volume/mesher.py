@@ -538,9 +538,8 @@ def _labelled_mesh(
     points: np.ndarray,
     tets: np.ndarray,
     owner: np.ndarray,
-    qfun: Callable[[np.ndarray, np.ndarray], np.ndarray],
-) -> tuple[TetMesh, np.ndarray]:
-    """The labelled tetrahedral mesh from the mesher's output, and its quality.
+) -> TetMesh:
+    """The labelled tetrahedral mesh from the mesher's output.
 
     Tetrahedra are reoriented to positive volume and unused nodes dropped.
 
@@ -554,15 +553,12 @@ def _labelled_mesh(
         Tetrahedra; reoriented in place.
     owner : (t,) int
         Body instance (gmsh volume tag) of every tetrahedron.
-    qfun : callable
-        Tetrahedron quality measure ``qfun(points, tets) -> (t,) float``.
 
     Returns
     -------
-    mesh : TetMesh
-        Labels from ``soup.body_label``, names of the labels present.
-    q : (t,) float
-        Quality of every tetrahedron of ``mesh``.
+    TetMesh
+        Labels from ``soup.body_label``, names of the labels present; its
+        :meth:`~cimodel.geometry.tetmesh.TetMesh.element_quality` gives the quality.
 
     Raises
     ------
@@ -585,9 +581,8 @@ def _labelled_mesh(
     empty = [inst for inst in soup.instances if not np.any(owner == inst)]
     if empty:
         raise MeshingError(f"gmsh produced no tetrahedra for bodies {empty}")
-    q = qfun(points, tets)
     present = sorted(set(labels.tolist()))
-    return TetMesh(points, tets, labels, {k: soup.label_names[k] for k in present}), q
+    return TetMesh(points, tets, labels, {k: soup.label_names[k] for k in present})
 
 
 def _label_measures(mesh: TetMesh, soup: SurfaceSoup, q: np.ndarray) -> _LabelMeasures:
@@ -695,7 +690,8 @@ def mesh_soup(soup: SurfaceSoup, options: MeshingOptions | None = None) -> MeshR
     timings.update(out["timings"])
 
     t0 = time.perf_counter()
-    mesh, q = _labelled_mesh(soup, out["points"], out["tets"], out["owner"], opt.quality_function)
+    mesh = _labelled_mesh(soup, out["points"], out["tets"], out["owner"])
+    q = mesh.element_quality(opt.thresholds.measure)
     lm = _label_measures(mesh, soup, q)
     timings["finish"] = time.perf_counter() - t0
     timings["total"] = (

@@ -58,7 +58,7 @@ def tet_quality(mesh: TetMesh) -> np.ndarray:
     """
     if not isinstance(mesh, TetMesh):
         raise TypeError(f"mesh: expected a TetMesh, got {type(mesh).__name__}")
-    return tetrahedron_quality(mesh.points, mesh.tets)
+    return mesh.quality
 
 
 @dataclass(frozen=True)
