@@ -24,7 +24,7 @@ from ._files import staged_dir
 from ._json import dumps
 from ._toml import check_keys, read_toml
 from ._version import __version__
-from .anatomy import measure_cochlea
+from .anatomy import clip_labyrinth, measure_cochlea
 from .anatomy.measures import cochlear_angles
 from .errors import (
     CimodelError,
@@ -35,7 +35,7 @@ from .errors import (
     RoundWindowPlaneError,
 )
 from .export import write, write_materials_json
-from .fibers import FiberConfig, build_fibers
+from .fibers import FiberConfig, build_fibers, fibres_clear_of
 from .fibers.io import write_fibers_csv, write_fibers_vtp
 from .fit import load_fit
 from .geometry.surface import TriSurface
@@ -46,6 +46,7 @@ from .render.report import write_report, write_report_html
 from .ssm import default_model, default_model_path, load_shape_model
 from .volume.mesher import MeshingOptions, mesh_model
 from .volume.quality import QualityThresholds, quality_report
+from .volume.remesh import remesh_seams
 from .volume.surfaces import ElectrodeSurface, ModelSurfaces, SoupOptions
 
 __all__ = ["GenerateConfig", "GenerateResult", "generate", "build_model", "FORMATS", "DEFAULTS_SOURCES"]
@@ -68,6 +69,9 @@ DEFAULTS_SOURCES = {
     "formats": "msh, vtu, xdmf, inp: the formats FE solvers read",
     "msh_version": "4.1, gmsh's current format",
     "from_fit": "none: a patient from --seed or --weights, or the mean",
+    "vestibule": "off: the fluid body is the cochlea alone, as the paper's (section 2.4)",
+    "canal_mm": "2 mm of each semicircular canal kept from either end, with the vestibule on "
+                "(assumed; BENCHMARKS.md gives the impedance change with more or less kept)",
 }
 
 
@@ -103,6 +107,13 @@ class GenerateConfig:
         A folder written by ``cimodel fit``: the patient's fitted mode weights (and shape
         model). The model is built in the shape model's frame; ``summary.json["fit"]`` has
         the pose that maps it onto the patient's image.
+    vestibule : bool
+        Keep the perilymph of the vestibule, and of the semicircular canals as far as
+        ``canal_mm``, as a current path in the ``cochlea`` label (the shape model's
+        labyrinth: drawn with ``seed``, its mean otherwise; synthetic either way).
+    canal_mm : float
+        Arc of each canal kept from either end with the vestibule (mm, >= 0.5; a canal is
+        kept whole when the two cuts would meet).
     """
 
     seed: int | None = None
@@ -121,6 +132,8 @@ class GenerateConfig:
     formats: tuple[str, ...] = ("msh", "vtu", "xdmf", "inp")
     msh_version: float = 4.1
     from_fit: str | None = None
+    vestibule: bool = False
+    canal_mm: float = 2.0
 
     def __post_init__(self) -> None:
         if self.seed is not None and self.weights is not None:
@@ -144,6 +157,11 @@ class GenerateConfig:
         object.__setattr__(self, "formats", fm)
         if self.msh_version not in (4.1, 2.2):
             raise ConfigError(f"msh_version: expected 4.1 or 2.2, got {self.msh_version!r}")
+        if not isinstance(self.vestibule, (bool, np.bool_)):
+            raise ConfigError(f"vestibule: expected true or false, got {self.vestibule!r}")
+        if isinstance(self.canal_mm, bool) or not isinstance(self.canal_mm, (int, float, np.integer, np.floating)) \
+                or not np.isfinite(self.canal_mm) or self.canal_mm < 0.5:
+            raise ConfigError(f"canal_mm: expected a number of mm >= 0.5, got {self.canal_mm!r}")
         for name in ("box_margin_mm", "wall_margin_mm"):
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
@@ -195,7 +213,7 @@ class GenerateResult:
     """What ``generate`` built: the products of every stage, and the summary.
 
     ``soup`` is the surface soup handed to the volume mesher (its triangles are faces of
-    ``mesh``).
+    ``mesh``); ``fluid`` the fluid body with the vestibule (a :class:`TriSurface`) or None.
     """
 
     cochlea: Any
@@ -207,6 +225,7 @@ class GenerateResult:
     materials: Any
     stimulation: Any
     summary: Mapping[str, Any]
+    fluid: Any = None
 
     def __repr__(self) -> str:
         m = self.summary["mesh"]
@@ -248,7 +267,7 @@ def _insert_with_margin(insert_array, cochlea, config: GenerateConfig, model, mo
 
 
 #: The libraries whose versions decide the numbers of a model (recorded in summary.json).
-_SOFTWARE = ("numpy", "scipy", "gmsh", "meshio")
+_SOFTWARE = ("numpy", "scipy", "gmsh", "meshio", "manifold3d", "mmgpy")
 
 
 def _software() -> dict[str, str]:
@@ -323,8 +342,34 @@ def _insertion(cochlea, config: GenerateConfig, model, model_path):
 _DEPTH_SHIFTS_MM = (0.0, -0.03, -0.06, -0.09, -0.12)
 
 
-def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path):
-    """Mesh the implanted cochlea, moving the array out a little if meshing fails.
+def _labyrinth_fluid(cochlea, config: GenerateConfig, model) -> tuple[TriSurface | None, dict[str, Any]]:
+    """The fluid body with the vestibule (``config.vestibule``), or None, and its record.
+
+    The labyrinth is the shape model's: drawn with the patient's seed (the draw of
+    ``ShapeModel.sample_inner_ear``, so the same as ``cimodel ssm sample --seed``), its
+    mean otherwise, a fitted patient included (no labyrinth is fitted). The canals are cut
+    ``config.canal_mm`` from either end (:func:`cimodel.anatomy.clip_labyrinth`) and the
+    boolean seams remeshed, the cochlea's own triangles kept (:func:`remesh_seams`).
+    """
+    if not config.vestibule:
+        return None, {"included": False}
+    if config.seed is not None:
+        v = np.asarray(model.sample_inner_ear(config.seed).metadata["labyrinth_weights"], dtype=np.float64)
+        source = f"drawn with the seed {config.seed}"
+    else:
+        v = np.zeros(model.labyrinth.n_modes)
+        source = "the shape model's mean" + (" (no labyrinth is fitted)" if config.from_fit else "")
+    parts = model.labyrinth.parts(cochlea, v)
+    clipped = clip_labyrinth(cochlea, parts, float(config.canal_mm))
+    fluid = remesh_seams(clipped, cochlea.lumen, regions=("basal_cap",), keep=("basal_cap",))
+    return fluid, {"included": True, "canal_mm": float(config.canal_mm), "labyrinth_weights": v.tolist(),
+                   "source": source, "synthetic": True,
+                   "fluid_volume_mm3": float(fluid.volume), "cochlea_volume_mm3": float(cochlea.lumen.volume)}
+
+
+def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, fluid=None):
+    """Mesh the implanted cochlea (or the fluid body ``fluid`` holding it), moving the array
+    out a little if meshing fails.
 
     Returns ``(implanted, result, shift)``: the array as meshed (re-inserted if moved), the
     mesher's result and the depth change (mm, 0 or negative).
@@ -335,7 +380,7 @@ def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path):
     # region named "round_window". The anatomical round window is the scala tympani half of
     # the basal cap; a thick array near the basilar partition can cross the cap just above
     # it, so the whole basal cap is opened for the cut.
-    lumen = cochlea.lumen
+    lumen = cochlea.lumen if fluid is None else fluid
     lumen_for_mesh = TriSurface(lumen.points, lumen.faces, {"round_window": lumen.regions["basal_cap"]})
     depth0 = implanted.measures["depth_mm"]
     for shift in _DEPTH_SHIFTS_MM:
@@ -363,6 +408,16 @@ def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path):
     return implanted, result, shift
 
 
+def _label_contents(labyrinth: Mapping[str, Any]) -> dict[str, str]:
+    """What the body labels hold, for materials.json (the label scheme of the README)."""
+    fluid = "perilymph and endolymph of the cochlear duct (scalae tympani, media and vestibuli, one conductor)"
+    if labyrinth.get("included"):
+        fluid += (f", with the perilymph of the vestibule and of each semicircular canal's first "
+                  f"{labyrinth['canal_mm']:g} mm from either end (synthetic labyrinth: {labyrinth['source']})")
+    return {"bone": "temporal bone round the fluid, to the outer box", "cochlea": fluid,
+            "silicone": "the array's carrier"}
+
+
 def _materials(config: GenerateConfig, mesh):
     """The material table and the stimulation of the model (checked against its contacts)."""
     if config.materials in ("mangado2018", "literature"):
@@ -388,7 +443,7 @@ def _label_summary(mesh, report) -> dict[str, dict[str, Any]]:
 
 
 def _summary(config: GenerateConfig, *, model, w, rejected, fit, anatomy, cochlea, implanted, shift,
-             bundle, mesh, report, quality, materials, stimulation, timing) -> dict[str, Any]:
+             bundle, mesh, report, quality, materials, stimulation, timing, labyrinth) -> dict[str, Any]:
     """The content of ``summary.json`` (see :func:`generate`); ``quality`` is the mesh's
     :func:`cimodel.volume.quality.quality_report`."""
     ins = implanted.measures
@@ -421,6 +476,7 @@ def _summary(config: GenerateConfig, *, model, w, rejected, fit, anatomy, cochle
             "intersections": 0 if report.intersections is None else int(len(report.intersections.pairs)),
             "surface_triangles": int(report.n_surface_triangles),
         },
+        "labyrinth": labyrinth,
         "materials": materials.name,
         "stimulation": stimulation.to_dict(),
         "fit": None if fit is None else {
@@ -454,6 +510,10 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
     say("shape model")
     t = time.perf_counter()
     model, model_path, w, rejected, fit = _shape_model(config)
+    if config.vestibule and not model.has_labyrinth:
+        raise ConfigError(f"vestibule: the shape model {str(model_path)!r} has no labyrinth (built with "
+                          "--no-labyrinth, or from cochlea surfaces); expected a model with one, or "
+                          "vestibule = false")
     cochlea = model.instance(w)
     anatomy = measure_cochlea(cochlea)
     timing["anatomy"] = time.perf_counter() - t
@@ -471,7 +531,12 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
 
     say("volume mesh")
     t = time.perf_counter()
-    implanted, result, shift = _volume_mesh(cochlea, implanted, config, model, model_path)
+    fluid, labyrinth = _labyrinth_fluid(cochlea, config, model)
+    if fluid is not None and bundle is not None:
+        # the duct from the scala vestibuli to the vestibule can cross the most basal fibres
+        bundle, left_out = fibres_clear_of(bundle, fluid)
+        labyrinth["fibres_left_out_oc_fraction"] = bundle.metadata.get("left_out_in_fluid", [])
+    implanted, result, shift = _volume_mesh(cochlea, implanted, config, model, model_path, fluid)
     mesh, report = result.mesh, result.report
     timing["mesh"] = time.perf_counter() - t
 
@@ -485,10 +550,10 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
     summary = _summary(config, model=model, w=w, rejected=rejected, fit=fit, anatomy=anatomy,
                        cochlea=cochlea, implanted=implanted, shift=shift, bundle=bundle, mesh=mesh,
                        report=report, quality=quality, materials=materials, stimulation=stimulation,
-                       timing=timing)
+                       timing=timing, labyrinth=labyrinth)
     return GenerateResult(cochlea=cochlea, implanted=implanted, fibers=bundle, soup=result.soup, mesh=mesh,
                           mesh_report=report,
-                          materials=materials, stimulation=stimulation, summary=summary)
+                          materials=materials, stimulation=stimulation, summary=summary, fluid=fluid)
 
 
 def generate(config: GenerateConfig, out: str | os.PathLike, *, pictures: bool = True,
@@ -507,23 +572,27 @@ def generate(config: GenerateConfig, out: str | os.PathLike, *, pictures: bool =
             write(tmp / FORMATS[fmt], res.mesh, format=fmt, materials=res.materials,
                   stimulation=res.stimulation, **opts)
         write_surface(tmp / "cochlea.stl", res.cochlea.lumen)
+        if res.fluid is not None:
+            write_surface(tmp / "fluid.stl", res.fluid)
         write_surface(tmp / "electrode.stl", res.implanted.surface())
         if res.fibers is not None:
             write_fibers_vtp(tmp / "fibers.vtp", res.fibers)
             write_fibers_csv(tmp / "fibers.csv", res.fibers)
-        write_materials_json(tmp / "materials.json", res.mesh, res.materials, res.stimulation)
+        write_materials_json(tmp / "materials.json", res.mesh, res.materials, res.stimulation,
+                             contents=_label_contents(res.summary["labyrinth"]))
         summary = dict(res.summary)
         summary["timing_s"] = {**summary["timing_s"], "export": time.perf_counter() - t}
         if pictures:
             say("report")
             t2 = time.perf_counter()
             ear = patient_inner_ear(config, summary)
-            if ear is not None:  # what the picture shows, though the volume model has no labyrinth
+            if ear is not None:  # what the picture shows
                 summary["report_inner_ear"] = {
                     "labyrinth_weights": list(ear.metadata["labyrinth_weights"]),
                     "labyrinth_draws_rejected": int(ear.metadata.get("labyrinth_draws_rejected", 0)),
-                    "note": "the labyrinth of inner_ear.png (drawn for the report); the volume "
-                            "model holds the cochlea alone"}
+                    "note": "the labyrinth of inner_ear.png (drawn for the report); " + (
+                        "the volume model holds its vestibule and canal stubs (summary labyrinth)"
+                        if res.fluid is not None else "the volume model holds the cochlea alone")}
             write_report(tmp, res, summary, ear=ear)
             summary["timing_s"]["report"] = time.perf_counter() - t2
         summary["timing_s"]["total"] = sum(v for k, v in summary["timing_s"].items() if k != "total")

@@ -317,23 +317,47 @@ def test_parts_from_points_remakes_the_generators_hook():
                                     "vestibule": (parts.meshes["vestibule"][0][:10], np.zeros((0, 3)))})
 
 
-def test_clip_keeps_the_whole_cochlea_and_more_labyrinth_with_the_radius():
+def test_clip_keeps_the_cochlea_and_vestibule_and_cuts_the_canals_across():
     cochlea = build_cochlea()
     parts = labyrinth_parts(cochlea)
     whole = assemble_inner_ear(cochlea, parts).labyrinth.volume
     volumes = []
-    for radius in (3.0, 5.0, 8.0, 30.0):
-        fluid = clip_labyrinth(cochlea, parts, radius, segments=128 if radius > 10 else None)
-        check_labyrinth(fluid, self_intersection=radius == 5.0)
+    for canal_mm in (0.5, 1.0, 2.0, 4.0, None):
+        fluid = clip_labyrinth(cochlea, parts, canal_mm)
+        check_labyrinth(fluid, self_intersection=canal_mm == 2.0)
         # the lumen's regions come through by identity: the round window and the basal cap whole
         for region in ("round_window", "basal_cap"):
             assert len(fluid.regions[region]) == len(cochlea.lumen.regions[region])
-        cap = fluid.regions["sphere_cap"]
-        if len(cap):  # the cut faces lie on the sphere
-            d = np.linalg.norm(fluid.points[np.unique(fluid.faces[cap])] - cochlea.round_window_centre, axis=1)
-            np.testing.assert_allclose(d, radius, atol=0.01 * radius)
+        caps = fluid.regions["canal_cap"]
+        if canal_mm is None:
+            assert len(caps) == 0
+        elif canal_mm >= 2.0:  # clear of the vestibule (nearer, a disc in an ampulla may meet it)
+            # flat discs meeting the canal wall at about a right angle (no grazing cut): the
+            # angle between each cap face and the wall face across its outer edge
+            pts, fcs = fluid.points, fluid.faces
+            n = np.cross(pts[fcs[:, 1]] - pts[fcs[:, 0]], pts[fcs[:, 2]] - pts[fcs[:, 0]])
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
+            is_cap = np.zeros(len(fcs), dtype=bool)
+            is_cap[caps] = True
+            edge_faces = {}
+            for f, tri in enumerate(fcs):
+                for i in range(3):
+                    edge_faces.setdefault(tuple(sorted((tri[i], tri[(i + 1) % 3]))), []).append(f)
+            # the rims on the canal's own wall (a disc near the vestibule may meet it too)
+            tube = np.zeros(len(fcs), dtype=bool)
+            for name in ("canal_superior", "canal_posterior", "canal_lateral"):
+                tube[fluid.regions[name]] = True
+            tube &= ~is_cap
+            rims = [(f, g) for f, g in edge_faces.values() if (is_cap[f] and tube[g]) or (is_cap[g] and tube[f])]
+            assert len(rims) >= 5 * 28  # discs of 28 rim edges on their canals (at 2 mm the lateral ampulla's meets the vestibule)
+            cosines = np.abs(np.einsum("ij,ij->i", n[[f for f, _ in rims]], n[[g for _, g in rims]]))
+            # none more than 45 degrees from a right angle (a sphere's grazing cut leaves
+            # cosines near 1); the worst are in the ampullae, where the sections lean
+            assert cosines.max() < 0.7, cosines.max()
+            assert np.ptp(n[caps] @ n[caps][0]) > 0.5  # several discs across different canals
         volumes.append(fluid.volume)
-    assert cochlea.lumen.volume < volumes[0] < volumes[1] < volumes[2]
-    assert volumes[3] == pytest.approx(whole, rel=1e-6)  # a sphere round everything: the ear
-    with pytest.raises(ConfigError, match="radius_mm: expected a positive number of mm, got -1"):
-        clip_labyrinth(cochlea, parts, -1)
+    assert cochlea.lumen.volume < volumes[0] < volumes[1] < volumes[2] < volumes[3] < volumes[4]
+    assert volumes[4] == pytest.approx(whole, rel=1e-9)  # nothing cut: the whole labyrinth
+    for bad in (-1, 0.2, float("nan"), True, "2"):
+        with pytest.raises(ConfigError, match="canal_mm: expected None or a number of mm >= 0.5"):
+            clip_labyrinth(cochlea, parts, bad)

@@ -94,10 +94,10 @@ def test_ssm_sample_labyrinth_weights_and_bad_parts(tmp_path, capsys):
     assert "--labyrinth-weights: expected together with --weights" in _text(capsys)
     assert main(["ssm", "sample", "--weights", "0", "--labyrinth-weights", "4", "--out", str(out)]) == 1
     assert "labyrinth_weights: mode 1 has weight 4 SD" in _text(capsys)
-    with pytest.warns(UserWarning, match="labyrinth_weights: mode 3 has weight 4 SD.*clipped"):
-        assert main(["ssm", "sample", "--weights", "0", "--labyrinth-weights", "0,0,4", "--clip",
+    with pytest.warns(UserWarning, match="labyrinth_weights: mode 4 has weight 4 SD.*clipped"):
+        assert main(["ssm", "sample", "--weights", "0", "--labyrinth-weights", "0,0,0,4", "--clip",
                      "--out", str(out)]) == 0
-    assert json.loads(out.with_suffix(".json").read_text())["labyrinth_weights"][:3] == [0.0, 0.0, 3.0]
+    assert json.loads(out.with_suffix(".json").read_text())["labyrinth_weights"][:4] == [0.0, 0.0, 0.0, 3.0]
     assert main(["ssm", "sample", "--seed", "1", "--part", "cochlea", "--side", "left", "--out", str(out)]) == 1
     assert "expected only with --part labyrinth" in _text(capsys)
 
@@ -143,10 +143,12 @@ def test_ssm_sample_clip(tmp_path):
 
 
 def test_ssm_sample_weights_whose_labyrinth_does_not_join_fail_cleanly(tmp_path, capsys):
-    """The mean labyrinth on a +3 SD cochlea crosses it: a clear error, no files."""
+    """The mean labyrinth does not join a +3 SD cochlea (its duct to the scala vestibuli
+    finds no way clear of the basal cap): a clear error, no files."""
     out = tmp_path / "p.stl"
     assert main(["ssm", "sample", "--weights", "3", "--out", str(out)]) == 1
-    assert re.search(r"labyrinth: the union failed or has the wrong topology", _text(capsys))
+    assert re.search(r"hook: the duct from the scala vestibuli to the vestibule passes .* from the basal cap",
+                     _text(capsys))
     assert list(tmp_path.iterdir()) == []
 
 

@@ -586,3 +586,31 @@ def test_a_small_inset_builds_on_a_shape_model_instance():
     b = build_fibers(c, FiberConfig(count=30, habenula_inset_mm=0.015))
     sd = c.scala_tympani.signed_distance(b.points[:, 0])
     assert np.all(sd > 0.01)
+
+
+def test_fibres_crossing_another_fluid_are_left_out():
+    """Oracle: a ball of fluid round one fibre's node; exactly the fibres with a node or a
+    compartment midpoint inside the ball (by distance to its centre) are left out."""
+    import manifold3d
+
+    from cimodel.fibers import fibres_clear_of
+
+    c = build_cochlea()
+    b = build_fibers(c, FiberConfig(count=30))
+    centre, radius = b.points[3, 10], 0.4
+    ball = manifold3d.Manifold.sphere(radius, 96).translate(tuple(centre)).to_mesh64()
+    fluid = TriSurface(np.asarray(ball.vert_properties)[:, :3], np.asarray(ball.tri_verts).astype(np.int64))
+    margin = 1e-4
+    kept, out = fibres_clear_of(b, fluid, margin_mm=margin)
+    mids = 0.5 * (b.points[:, 1:] + b.points[:, :-1])
+    q = np.concatenate([b.points, mids], axis=1)
+    dist = np.linalg.norm(q - centre, axis=2).min(axis=1)
+    # the polygonal ball lies within 0.1 % of the radius inside the sphere: no point of any
+    # fibre lies in that shell here, so the sphere is the oracle
+    assert not np.any((dist > radius * 0.998) & (dist < radius + 2 * margin))
+    np.testing.assert_array_equal(out, np.flatnonzero(dist < radius))
+    assert kept.count == b.count - len(out) and 3 in out
+    np.testing.assert_array_equal(kept.oc_fraction, np.delete(b.oc_fraction, out))
+    assert kept.metadata["left_out_in_fluid"] == b.oc_fraction[out].tolist()
+    same, none = fibres_clear_of(b, TriSurface(fluid.points + 100.0, fluid.faces))
+    assert same is b and len(none) == 0

@@ -40,8 +40,10 @@ Placement rules (head directions, through :func:`head_to_cochlear` and
   round window. A tube of radius :data:`_HOOK_RADIUS_MM` joins them: it starts in the scala
   vestibuli just past the cap, rises out of the turn's inner wall (away from the round
   window) and bends into the vestibule's front, lower part (:func:`_hook`). It is the only
-  contact with the lumen (checked: within ``_CONTACT_MM`` of the basal cap); the round window
-  stays untouched, exposed and facing the middle ear (checked).
+  contact with the lumen (checked: within ``_CONTACT_MM`` of the basal cap); it keeps
+  ``_HOOK_RADIUS_MM + 0.05`` mm from every vertex of the basal cap, so the cap (and the round
+  window in it) stays untouched, exposed and facing the middle ear (checked): the volume
+  model's array enters through that cap, which must stay one plane.
 * Oval window: on the vestibule's lateral wall at fractions :data:`_OVAL_WINDOW_AT` of its
   anterior and superior semi-axes, about 2 mm above and 2-3 mm behind the round window
   (the reference table has the round window below the footplate's midpoint: the model's
@@ -168,11 +170,11 @@ _LATERAL_SHIFTS_MM = tuple(np.round(np.arange(-2.0, 3.01, 0.25), 2))
 
 #: The duct from the scala vestibuli to the vestibule (:func:`_hook`; all assumed): its
 #: radius (mm; the scala vestibuli is about 0.8-0.9 mm high at the cap), how far inside the
-#: round window's plane it starts (mm, the first depth at which some rise clears the round
-#: window: 0.5 mm serves every generator cochlea tried; shape-model instances with a lower
-#: scala vestibuli at the cap need up to 0.9), how far its control point lies above the start
-#: (mm, the first that clears the round window), and its end in the vestibule (fractions
-#: lateral, anterior, superior).
+#: round window's plane it starts (mm, the first depth at which some rise clears the basal
+#: cap: 0.5 mm serves most cochleae; shape-model instances with a lower scala vestibuli at
+#: the cap need more), how far its control point lies above the start (mm, the first that
+#: clears the basal cap), and its end in the vestibule (fractions lateral, anterior,
+#: superior).
 _HOOK_RADIUS_MM = 0.35
 
 #: Least gap (mm) between a canal's tube and the front of the cochlea (assumed: bone).
@@ -811,17 +813,18 @@ def _hook(cochlea: Cochlea, ves: _Vestibule, k: int) -> np.ndarray:
     end = ves.local(_HOOK_END)
     t = np.linspace(0.0, 1.0, k)[:, None]
     best = 0.0
-    # the shallowest start, then the lowest arch, that clear the round window
+    # the shallowest start, then the lowest arch, that clear the basal cap (the round
+    # window and the scala vestibuli's end: the array's way in must stay one plane)
     for depth, rise in itertools.product(_HOOK_DEPTH_MM, _HOOK_RISE_MM):
         start = np.array([rw_c[0], rw_c[1], 0.5 * (z_part + z_roof)]) - depth * rw_n
         ctrl = start + rise * up
         path = (1 - t) ** 2 * start + 2 * t * (1 - t) * ctrl + t ** 2 * end
-        d = float(np.linalg.norm(rw[:, None, :] - path[None, :, :], axis=2).min())
+        d = float(np.linalg.norm(cap[:, None, :] - path[None, :, :], axis=2).min())
         if d >= _HOOK_RADIUS_MM + 0.05:
             return path
         best = max(best, d)
     raise GeometryError(f"hook: the duct from the scala vestibuli to the vestibule passes "
-                        f"{best:.2f} mm from the round window at best (expected more than "
+                        f"{best:.2f} mm from the basal cap at best (expected more than "
                         f"{_HOOK_RADIUS_MM + 0.05:.2f} mm)")
 
 
@@ -1059,7 +1062,7 @@ def parts_from_points(cochlea: Cochlea, meshes: Mapping[str, tuple[np.ndarray, n
     ConfigError
         On a missing part or a vertex count other than the resolution's.
     GeometryError
-        If the hook cannot clear the round window (see :func:`_hook`).
+        If the hook cannot clear the basal cap (see :func:`_hook`).
     """
     res = resolution if resolution is not None else LabyrinthResolution()
     if not isinstance(res, LabyrinthResolution):
@@ -1151,8 +1154,13 @@ def draw_generator_labyrinth(cochlea: Cochlea, rng: np.random.Generator, *, side
 
 
 def _plane_normal(path: np.ndarray) -> np.ndarray:
-    """Unit normal ``(3,)`` of the plane of a planar curve ``(k, 3)``."""
-    return _fit_plane(path)[1]
+    """Unit normal ``(3,)`` of the plane of a planar curve ``(k, 3)``, on the side the curve
+    turns to (its sign would otherwise follow rounding noise, and the tube's vertex order
+    with it)."""
+    n = _fit_plane(path)[1]
+    mid = len(path) // 2
+    turn = np.cross(path[mid] - path[0], path[-1] - path[mid])
+    return -n if float(n @ turn) < 0 else n
 
 
 def _check_cochlea(cochlea: Cochlea) -> None:
@@ -1347,15 +1355,24 @@ def assemble_inner_ear(cochlea: Cochlea, parts: LabyrinthParts, *, side: str = "
     return mirror_inner_ear(ear) if side == "left" else ear
 
 
-def clip_labyrinth(cochlea: Cochlea, parts: LabyrinthParts, radius_mm: float, *,
-                   centre: np.ndarray | None = None, segments: int | None = None) -> TriSurface:
-    """The cochlea with the part of the vestibule and canals inside a sphere: one closed surface.
+def clip_labyrinth(cochlea: Cochlea, parts: LabyrinthParts, canal_mm: float | None) -> TriSurface:
+    """The cochlea with the vestibule and the first ``canal_mm`` of each canal: one closed surface.
 
     The volume model keeps the perilymph of the vestibule, and of the canals as far as the
-    sphere reaches, as a current path. The cochlea is kept whole; the other parts are cut by
-    the sphere (where it cuts a canal or the vestibule, the fluid ends in a cap of the
-    sphere, fluid | bone in the model), joined to the lumen, and a piece that the sphere
-    separates from the cochlea (a canal that leaves the sphere and comes back) is dropped.
+    cut reaches, as a current path. The cochlea, the duct to the vestibule (``hook``), the
+    vestibule and the common crus are kept whole; each semicircular canal is cut across its
+    centreline where its arc from either end (from where it leaves the vestibule; for the
+    superior and posterior canals' other end, from the top of the common crus) reaches
+    ``canal_mm``, the middle dropped, and each cut closed by a flat disc
+    (``canal_cap``: fluid | bone in the model). A disc may meet another part (a canal that
+    runs along the vestibule's wall); the union then has one more seam, which
+    :func:`cimodel.volume.remesh.remesh_seams` mends like the others.
+
+    Why this cut and not the paper's sphere (section 2.4, which cuts the array, not the
+    labyrinth): a sphere meets a curved canal at a grazing angle wherever it is nearly
+    tangent to it, which leaves slivers no surface remesher can repair (measured on the
+    shape model's mean at 6 mm: triangle mean ratio 0.003 after remeshing). A cut across
+    the centreline meets the canal wall at a right angle.
 
     Parameters
     ----------
@@ -1363,66 +1380,113 @@ def clip_labyrinth(cochlea: Cochlea, parts: LabyrinthParts, radius_mm: float, *,
         Right-ear generator cochlea (regions ``round_window``, ``basal_cap``).
     parts : LabyrinthParts
         Its labyrinth's parts (:func:`labyrinth_parts` or a shape model's).
-    radius_mm : float
-        Radius of the sphere (mm, > 0).
-    centre : (3,) float, optional
-        Its centre (default the round-window centre).
-    segments : int, optional
-        Segments around the sphere (default: edges of about 0.15 mm).
+    canal_mm : float or None
+        Arc length of each canal kept beyond the vestibule (or the crus) at either end (mm,
+        >= 0.5); None keeps the whole labyrinth.
 
     Returns
     -------
     TriSurface
         Closed, oriented surface. Faces keep the lumen's regions (``round_window``,
-        ``basal_cap``, ...) and the part names; ``sphere_cap`` names the faces of the cut.
+        ``basal_cap``, ...) and the part names; ``canal_cap`` names the discs of the cuts.
 
     Raises
     ------
     ConfigError
-        On a bad radius or centre.
+        On a bad ``canal_mm``.
     GeometryError
-        If the parts cannot be joined, or the round window is covered or cut.
+        If the parts cannot be joined, touch the cochlea away from its basal end, or cover
+        or cut the round window or the basal cap.
     """
     _check_cochlea(cochlea)
     if not isinstance(parts, LabyrinthParts):
         raise ConfigError(f"parts: expected LabyrinthParts, got {type(parts).__name__}")
-    if isinstance(radius_mm, bool) or not isinstance(radius_mm, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(radius_mm) or radius_mm <= 0:
-        raise ConfigError(f"radius_mm: expected a positive number of mm, got {radius_mm!r}")
-    if segments is not None and (isinstance(segments, bool) or not isinstance(segments, (int, np.integer))
-                                 or segments < 8):
-        raise ConfigError(f"segments: expected an integer >= 8, got {segments!r}")
-    c = cochlea.round_window_centre if centre is None else np.asarray(centre, dtype=np.float64)
-    if c.shape != (3,) or not np.isfinite(c).all():
-        raise ConfigError(f"centre: expected 3 finite coordinates (mm), got {centre!r}")
+    if canal_mm is not None and (isinstance(canal_mm, bool)
+                                 or not isinstance(canal_mm, (int, float, np.integer, np.floating))
+                                 or not math.isfinite(canal_mm) or canal_mm < 0.5):
+        raise ConfigError(f"canal_mm: expected None or a number of mm >= 0.5, got {canal_mm!r}")
     lumen = cochlea.lumen
-    n_seg = int(segments) if segments is not None else max(64, int(2 * math.pi * radius_mm / 0.15))
-    ball = manifold3d.Manifold.sphere(float(radius_mm), n_seg).translate(tuple(float(x) for x in c))
-    bmesh = ball.to_mesh64()
-    mans, offsets = _manifolds({
-        "cochlea": (lumen.points, lumen.faces), **parts.meshes,
-        "sphere_cap": (np.asarray(bmesh.vert_properties)[:, :3], np.asarray(bmesh.tri_verts))})
-    bb, op = manifold3d.Manifold.batch_boolean, manifold3d.OpType
-    others = bb([mans[k] for k in parts.meshes], op.Add) ^ mans["sphere_cap"]
-    out = mans["cochlea"] + others
+    # the parts must join the cochlea at its basal end only (as assemble_inner_ear checks):
+    # a part fused to the lumen elsewhere would be a current path the ear does not have
+    full, _ = _manifolds({"cochlea": (lumen.points, lumen.faces), **parts.meshes})
+    cap = lumen.points[np.unique(lumen.faces[lumen.regions["basal_cap"]])]
+    _check_contacts(full, cap.mean(axis=0))
+    meshes, caps = dict(parts.meshes), {}
+    if canal_mm is not None:
+        ves = _vestibule_from_points(parts.meshes["vestibule"][0], parts.landmarks["vestibule_axes"][1])
+        for name in CANALS:
+            part, rings = parts.landmarks[f"centreline_{name}"]
+            # the arc is counted from where the canal leaves the vestibule (its rings' ends
+            # are buried in it, or in the crus)
+            inside = ves.level(meshes[part][0][rings].mean(axis=1)) < 1.0
+            start = int(np.argmin(inside)) if inside[0] else 0
+            end = len(rings) - 1 - int(np.argmin(inside[::-1])) if inside[-1] else len(rings) - 1
+            centre = meshes[part][0][rings].mean(axis=1)
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centre, axis=0), axis=1))])
+            cut, ends = _cut_canal(*meshes[part], rings, float(canal_mm) + arc[start],
+                                   float(canal_mm) + arc[-1] - arc[end])
+            if ends is not None:  # else the two cuts would meet: the canal whole
+                meshes[part], caps[name] = cut, ends
+    mans, offsets = _manifolds({"cochlea": (lumen.points, lumen.faces), **meshes})
+    out = manifold3d.Manifold.batch_boolean(list(mans.values()), manifold3d.OpType.Add)
     if out.status() != manifold3d.Error.NoError:
         raise GeometryError(f"clip_labyrinth: the union failed ({out.status()})")
     pts, faces, fid = _arrays(out)
-    # keep the piece that holds the cochlea (the round window)
-    comp = vertex_components(len(pts), TriSurface(pts, faces).edges_unique,
-                             np.ones(len(pts), dtype=bool))
-    rw_ids = lumen.regions["round_window"]
-    at_rw = np.flatnonzero(np.isin(fid, rw_ids))
-    if len(at_rw) == 0:
-        raise GeometryError("clip_labyrinth: the round window was covered by the other parts")
-    keep = comp[faces[:, 0]] == comp[faces[at_rw[0], 0]]
-    used = np.unique(faces[keep])
-    remap = np.full(len(pts), -1, dtype=np.int64)
+    check_labyrinth(TriSurface(pts, faces), self_intersection=False)
+    regions = _regions_by_id(fid, offsets, lumen)
+    kept, count = np.unique(fid[regions["basal_cap"]], return_counts=True)
+    if len(kept) != len(lumen.regions["basal_cap"]) or np.any(count > 1):
+        raise GeometryError(f"basal_cap: of its {len(lumen.regions['basal_cap'])} faces, "
+                            f"{len(lumen.regions['basal_cap']) - len(kept)} were covered and "
+                            f"{int(np.count_nonzero(count > 1))} cut by the labyrinth's other parts "
+                            "(expected none: the array enters through the cap, which must stay one plane)")
+    cap_ids = [offsets[f"canal_{name}"] + ids for name, ends in caps.items() for ids in ends]
+    regions["canal_cap"] = np.flatnonzero(np.isin(fid, np.concatenate(cap_ids or [np.zeros(0, np.int64)])))
+    return TriSurface(pts, faces, regions)
+
+
+def _cut_canal(pts: np.ndarray, faces: np.ndarray, rings: np.ndarray, keep_start: float,
+               keep_end: float) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray] | None]:
+    """A canal tube cut across its rings ``keep_start`` and ``keep_end`` mm of arc from its
+    two ends, the middle dropped and each cut closed by a fan (outward normals).
+
+    ``rings`` is ``(k, r)``: the vertex indices of the tube's rings along its centreline.
+    Returns ``((points, faces), (start_cap, end_cap))``: the closed stubs (vertices
+    renumbered) and the indices of each cap's faces; ``((pts, faces), None)`` if the two
+    cuts would meet.
+    """
+    centre = pts[rings].mean(axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centre, axis=0), axis=1))])
+    j1 = int(np.searchsorted(arc, keep_start))
+    j2 = int(np.searchsorted(arc, arc[-1] - keep_end, side="right")) - 1
+    if j2 - j1 < 2:
+        return (pts, faces), None
+    # the tube's vertices are numbered along it (_sweep): those before the first ring (the
+    # closing rings inside the vestibule or crus) belong with it, those after the last with
+    # that, and of the two poles (the last two vertices) the first with the first
+    ring_of = np.where(np.arange(len(pts)) < rings.min(), 0, len(rings) - 1)
+    ring_of[len(pts) - 2] = 0
+    ring_of[rings] = np.arange(len(rings))[:, None]
+    rf = ring_of[faces]
+    kept = faces[(rf.max(axis=1) <= j1) | (rf.min(axis=1) >= j2)]
+    # each cut leaves the ring's loop open: close it with a fan round the ring's centre,
+    # turned against the kept faces' own direction along each edge
+    directed = np.concatenate([kept[:, [0, 1]], kept[:, [1, 2]], kept[:, [2, 0]]])
+    new_pts, cap = [pts], []
+    for j in (j1, j2):
+        loop = np.column_stack([rings[j], np.roll(rings[j], -1)])
+        forward = (directed[:, None, :] == loop[None]).all(axis=2).any(axis=0)
+        a = np.where(forward, loop[:, 1], loop[:, 0])
+        b = np.where(forward, loop[:, 0], loop[:, 1])
+        cap.append(np.column_stack([a, b, np.full(len(loop), len(pts) + len(new_pts) - 1)]))
+        new_pts.append(centre[j][None])
+    all_pts = np.concatenate(new_pts)
+    all_faces = np.concatenate([kept, *cap])
+    used = np.unique(all_faces)
+    remap = np.full(len(all_pts), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
-    pts, faces, fid = pts[used], remap[faces[keep]], fid[keep]
-    surface = TriSurface(pts, faces, _regions_by_id(fid, offsets, lumen))
-    check_labyrinth(surface, self_intersection=False)
-    return surface
+    first = len(kept) + np.arange(len(cap[0]))
+    return (all_pts[used], remap[all_faces]), (first, first + len(cap[0]))
 
 
 def build_inner_ear(cochlea: Cochlea, params: LabyrinthParameters | None = None, *,

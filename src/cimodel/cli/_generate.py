@@ -27,6 +27,8 @@ def generate(
     model_file: Optional[Path] = typer.Option(None, "--model", help="A shape-model file (.npz); default: the shipped model."),
     pictures: bool = typer.Option(True, "--pictures/--no-pictures", help="Write report.html with pictures."),
     from_fit: Optional[Path] = typer.Option(None, "--from-fit", help="A folder written by 'cimodel fit': build that patient."),
+    vestibule: Optional[bool] = typer.Option(None, "--vestibule/--no-vestibule", help="Keep the perilymph of the vestibule and the canals' first --canal-mm as a current path in the 'cochlea' label (the shape model's synthetic labyrinth; default: off, the cochlea alone)."),
+    canal_mm: Optional[float] = typer.Option(None, "--canal-mm", help="With --vestibule: mm of each semicircular canal kept from either end (default 2)."),
 ) -> None:
     """Build a patient's finite-element model: mesh files, surfaces, fibres, materials, summary, report."""
     from ..pipeline import GenerateConfig
@@ -42,6 +44,8 @@ def generate(
         "formats": tuple(f for f in formats.split(",") if f.strip()) if formats is not None else None,
         "model": str(model_file) if model_file is not None else None,
         "from_fit": str(from_fit) if from_fit is not None else None,
+        "vestibule": vestibule,
+        "canal_mm": canal_mm,
     }
     if contacts_out is not None and contacts_out not in (1, 2, 3):
         raise ConfigError(f"--contacts-out: expected 1, 2 or 3, got {contacts_out}")
@@ -69,3 +73,7 @@ def generate(
         f"min {q['min']:.3f} p01 {q['p01']:.3f}; depth {s['insertion']['depth_mm']:.1f} mm, "
         f"{len(s['insertion']['channels_outside'])} contacts (channels) outside; {s['timing_s']['total']:.1f} s -> {out}"
     )
+    if s["labyrinth"]["included"]:
+        lab = s["labyrinth"]
+        console.print(f"fluid: cochlea {lab['cochlea_volume_mm3']:.1f} mm³ + vestibule and canals "
+                      f"({lab['canal_mm']:g} mm kept) = {lab['fluid_volume_mm3']:.1f} mm³; labyrinth {lab['source']}")

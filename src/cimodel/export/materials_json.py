@@ -9,7 +9,7 @@ each label is made of and how the model is stimulated::
       "material_table": {"name": "mangado2018", "description": "..."},
       "labels": {
         "bone": {"id": 1, "resistivity_ohm_m": 6.41, "conductivity_S_per_m": 0.156,
-                 "source": "...", "n_tets": 1234, "volume_mm3": 56.7},
+                 "source": "...", "contents": "...", "n_tets": 1234, "volume_mm3": 56.7},
         ...
       },
       "boundary_conditions": {
@@ -18,7 +18,8 @@ each label is made of and how the model is stimulated::
       }
     }
 
-``n_tets`` and ``volume_mm3`` are present when written from a mesh; ``boundary_conditions``
+``contents`` (what the label holds, in words: ``cochlea`` says whether the vestibule's fluid
+is in it) is present when given; ``n_tets`` and ``volume_mm3`` when written from a mesh; ``boundary_conditions``
 is ``null`` without a stimulation. ``"outer_boundary"`` is the physical surface of that name
 in the ``.msh`` export.
 """
@@ -126,6 +127,8 @@ def write_materials_json(
     mesh_or_label_ids: TetMesh | Mapping[str, int] | Mapping[int, str],
     materials: MaterialTable,
     stimulation: Stimulation | None = None,
+    *,
+    contents: Mapping[str, str] | None = None,
 ) -> Path:
     """Write label ids, materials and boundary conditions as JSON.
 
@@ -140,6 +143,9 @@ def write_materials_json(
         Must cover every label.
     stimulation : Stimulation, optional
         Its contacts must be labels of the mesh.
+    contents : Mapping[str, str], optional
+        What a label holds, in words (``labels[name]["contents"]``), e.g. that ``cochlea``
+        holds the fluid of the vestibule too.
 
     Returns
     -------
@@ -148,8 +154,8 @@ def write_materials_json(
     Raises
     ------
     ConfigError
-        If a label has no material, a stimulated contact is not a label, or the label
-        mapping is malformed.
+        If a label has no material, a stimulated contact is not a label, the label
+        mapping is malformed, or ``contents`` names a label the mesh does not have.
     WriteError
         If the file cannot be written (an :class:`~cimodel.errors.ExportError`).
     """
@@ -159,6 +165,9 @@ def write_materials_json(
     if stimulation is not None and not isinstance(stimulation, Stimulation):
         raise TypeError(f"stimulation: expected a Stimulation, got {type(stimulation).__name__}")
     materials.check_covers(ids, name="materials")
+    unknown = sorted(set(contents or {}) - set(ids))
+    if unknown:
+        raise ConfigError(f"contents: expected label names of the mesh {sorted(ids)}, got {unknown}")
     if stimulation is not None:
         missing = [lab for lab in stimulation.labels if lab not in ids]
         if missing:
@@ -174,6 +183,7 @@ def write_materials_json(
             "resistivity_ohm_m": mat.resistivity,
             "conductivity_S_per_m": mat.conductivity,
             "source": mat.source,
+            **({"contents": str(contents[name])} if contents and name in contents else {}),
             **stats.get(name, {}),
         }
     doc = {

@@ -17,6 +17,7 @@ from .fibers import (
     FiberConfig,
     build_fibers,
     fiber_spline,
+    fibres_clear_of,
     greenwood_cf_hz,
     sample_fiber,
 )
@@ -32,6 +33,7 @@ from .io import (
 from .render import render_fibers, render_fibre_section
 
 __all__ = [
+    "fibres_clear_of",
     "BEND_LEG_MM",
     "CANAL_DEPTH_MM",
     "END_DEPTH_MM",

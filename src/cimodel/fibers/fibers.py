@@ -80,6 +80,7 @@ target), kept to read fibre tables written before these paths (format 1 of
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import numbers
@@ -90,15 +91,17 @@ from typing import Any, Literal, Mapping
 import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 
-from .._validation import as_point, as_points, read_only
+from .._validation import as_point, as_points, check_positive, read_only
 from .._version import __version__
 from ..anatomy.generator import Cochlea
 from ..anatomy.measures import cochlear_angles
 from ..errors import ConfigError, GeometryError
 from ..geometry.curves import arc_length, as_curve, resample_at
 from ..geometry.rays import cast_rays
+from ..geometry.surface import TriSurface
 
 __all__ = [
+    "fibres_clear_of",
     "DEFAULT_COMPARTMENTS",
     "MIN_COMPARTMENTS",
     "ROSENTHAL_END_DEG",
@@ -868,6 +871,61 @@ def _fibre_paths(cochlea: Cochlea, oc: np.ndarray, arc: np.ndarray, angles: np.n
                "canal_end_arc_mm": math.nan if s_end is None else s_end,
                "habenula_mean_radius_mm": float(own.wall.mean())}
     return paths, np.array(bodies), numbers
+
+
+def fibres_clear_of(bundle: FiberBundle, fluid: TriSurface, *, margin_mm: float = FLUID_MARGIN_MM
+                    ) -> tuple[FiberBundle, np.ndarray]:
+    """The fibres whose nodes and compartment midpoints all lie outside ``fluid``.
+
+    :func:`build_fibers` keeps every fibre clear of the cochlea's own fluid; a fluid body
+    that holds more (the vestibule and its duct to the scala vestibuli, in the volume model
+    with the vestibule) can cross the most basal fibres, and a fibre in fluid would see a
+    material boundary the ear does not have. Those fibres are left out.
+
+    Parameters
+    ----------
+    bundle : FiberBundle
+        The fibres, as :func:`build_fibers` made them.
+    fluid : TriSurface
+        Closed surface of the fluid (outward normals).
+    margin_mm : float
+        Least distance outside the surface (default :data:`FLUID_MARGIN_MM`).
+
+    Returns
+    -------
+    (FiberBundle, (k,) int64)
+        The fibres kept and the indices of those left out. The bundle is ``bundle`` itself
+        when none is left out; otherwise a new one whose metadata adds
+        ``left_out_in_fluid`` (the organ-of-Corti fractions of the fibres left out; its
+        ``fluid_clearance_mm`` stays that of the cochlea's own fluid).
+
+    Raises
+    ------
+    ConfigError
+        If ``bundle`` or ``fluid`` is of the wrong type, or ``margin_mm`` is not positive.
+    """
+    if not isinstance(bundle, FiberBundle):
+        raise ConfigError(f"bundle: expected a FiberBundle, got {type(bundle).__name__}")
+    if not isinstance(fluid, TriSurface):
+        raise ConfigError(f"fluid: expected a TriSurface, got {type(fluid).__name__}")
+    margin = check_positive(margin_mm, "margin_mm", unit="mm")
+    if not bundle.count:
+        return bundle, np.zeros(0, dtype=np.int64)
+    pts = bundle.points
+    mids = 0.5 * (pts[:, 1:] + pts[:, :-1])
+    q = np.concatenate([pts, mids], axis=1)  # (N, 2C-1, 3), NaN past each fibre's end
+    ok = np.isfinite(q[..., 0])
+    d = np.full(ok.shape, np.inf)
+    d[ok] = fluid.signed_distance(q[ok])
+    out = np.flatnonzero((d <= margin).any(axis=1))
+    if not len(out):
+        return bundle, out
+    keep = np.setdiff1d(np.arange(bundle.count), out)
+    per_fibre = {f.name: getattr(bundle, f.name)[keep] for f in dataclasses.fields(bundle) if f.name != "metadata"}
+    meta = {**bundle.metadata, "left_out_in_fluid": bundle.oc_fraction[out].tolist()}
+    logger.info("fibres: %d of %d left out, crossing the fluid at organ-of-Corti fractions %s",
+                len(out), bundle.count, np.round(bundle.oc_fraction[out], 3).tolist())
+    return FiberBundle(**per_fibre, metadata=meta), out
 
 
 def build_fibers(cochlea: Cochlea, config: FiberConfig | None = None) -> FiberBundle:

@@ -44,10 +44,12 @@ def write_report(folder: Path, res, summary: Mapping[str, Any], *, ear=None) -> 
                                "shape model, with the array (synthetic; seen from lateral)")
     else:
         ear_png.unlink(missing_ok=True)
-    # the model: cochlea, array, fibres
+    # the model: cochlea (or the fluid body with the vestibule), array, fibres
     pl = pv.Plotter(off_screen=True, window_size=[1100, 850])
     pl.set_background("white")
-    pl.add_mesh(polydata(res.cochlea.lumen), color=BEIGE, opacity=0.3, smooth_shading=True)
+    fluid = getattr(res, "fluid", None)
+    pl.add_mesh(polydata(res.cochlea.lumen if fluid is None else fluid), color=BEIGE, opacity=0.3,
+                smooth_shading=True)
     pl.add_mesh(polydata(res.implanted.surface()), color="#9e9e9e", smooth_shading=True)
     if res.fibers is not None:
         lines = [pv.lines_from_points(f) for f in res.fibers.points[::2]]
@@ -115,9 +117,12 @@ def write_report_html(folder: Path, summary: Mapping[str, Any]) -> None:
     t = summary["timing_s"]
     note = ("<p><b>Synthetic anatomy:</b> the shape model is trained on parametric cochleae "
             "calibrated to published anatomy, not on scans.</p>" if summary.get("synthetic") else "")
+    held = ("The volume model holds its vestibule and canal stubs too (the fluid body of model.png)."
+            if summary.get("labyrinth", {}).get("included") else
+            "The volume model holds the cochlea; the vestibule is not in it (see --vestibule).")
     ear_img = ('<h2>Inner ear</h2><p>The patient\'s inner ear from the shape model (cochlea '
                'with the vestibule and canals of a labyrinth drawn for it), with the inserted '
-               'array. The volume model holds the cochlea; the vestibule is not in it.</p>'
+               f'array. {held}</p>'
                '<img src="inner_ear.png" alt="the inner ear with the array">'
                if (folder / "inner_ear.png").exists() else "")
     fibre_img = ('<h2>Nerve fibres</h2><img src="fibres_section.png" alt="section through the '

@@ -192,6 +192,11 @@ class SoupOptions:
         least-squares plane; they are projected onto it when the array is cut (default 0.02).
     check_intersections : bool
         Run the triangle/triangle intersection check (default True; it takes about a second).
+    box_bounds : (2, 3) float, mm, optional
+        The bone box's lower and upper corners, instead of the inner surfaces' bounds plus
+        ``box_margin`` (which must still fit inside: the surfaces' bounds plus the margin
+        within these). For comparisons at one box, as the grounded outer boundary's distance
+        changes the monopolar impedances.
     """
 
     box_margin: float = 2.0
@@ -200,9 +205,19 @@ class SoupOptions:
     contact_clearance: float = 0.05
     plane_tolerance: float = 0.02
     check_intersections: bool = True
+    box_bounds: tuple | None = None
 
     def __post_init__(self) -> None:
         check_positive(self.box_margin, "box_margin", unit="mm")
+        if self.box_bounds is not None:
+            try:
+                b = np.asarray(self.box_bounds, dtype=np.float64)
+            except (TypeError, ValueError):  # ragged or not numbers
+                b = None
+            if b is None or b.shape != (2, 3) or not np.isfinite(b).all() or not np.all(b[1] > b[0]):
+                raise ConfigError(f"box_bounds: expected (2, 3) finite mm, lower corner below the "
+                                  f"upper, got {self.box_bounds!r}")
+            object.__setattr__(self, "box_bounds", tuple(map(tuple, b.tolist())))
         check_positive(self.bone_size, "bone_size", unit="mm")
         check_range(self.snap_fraction, "snap_fraction", 0.0, 0.45)
         check_range(self.contact_clearance, "contact_clearance", 0.0, 10.0, unit="mm")

@@ -290,6 +290,13 @@ def _merge_surfaces(
     used_inner = np.concatenate([cochlea.faces[wall_mask].ravel(), n_c + cut.faces.ravel()])
     lo = inner_pts[np.unique(used_inner)].min(axis=0) - opt.box_margin
     hi = inner_pts[np.unique(used_inner)].max(axis=0) + opt.box_margin
+    if opt.box_bounds is not None:
+        want_lo, want_hi = (np.asarray(c, dtype=np.float64) for c in opt.box_bounds)
+        if np.any(want_lo > lo) or np.any(want_hi < hi):
+            raise ConfigError(f"box_bounds: expected a box holding the surfaces with the "
+                              f"{opt.box_margin} mm margin, from {np.round(lo, 3).tolist()} to "
+                              f"{np.round(hi, 3).tolist()} mm, got {opt.box_bounds}")
+        lo, hi = want_lo, want_hi
     box_pts, box_tri = box_surface(lo, hi, opt.bone_size)
     n_inner = len(inner_pts)
     points = np.concatenate([inner_pts, box_pts])
