@@ -98,8 +98,8 @@ def _impedances(canal_mm: float | None) -> dict:
             "build_s": t_build, "impedance_ohm": np.diag(sol.transimpedance).tolist()}
 
 
-def impedance_study() -> list[dict]:
-    cases = [None, 0.5, 1.0, 2.0, 4.0, 30.0]
+def impedance_study(cases=(None, 0.5, 1.0, 2.0, 4.0, 30.0)) -> list[dict]:
+    cases = list(cases)
     with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
         rows = list(pool.map(_impedances, cases))
     base = np.array(rows[0]["impedance_ohm"])
@@ -169,8 +169,9 @@ if __name__ == "__main__":
     what = sys.argv[1] if len(sys.argv) > 1 else "patients"
     if what == "seams":
         seam_study(int(sys.argv[2]) if len(sys.argv) > 2 else 30)
-    elif what == "impedance":
-        impedance_study()
+    elif what == "impedance":  # optional: the canal_mm values ("none" = the cochlea alone, 30 = whole)
+        impedance_study([None if x == "none" else float(x) for x in sys.argv[2].split(",")]
+                        if len(sys.argv) > 2 else (None, 0.5, 1.0, 2.0, 4.0, 30.0))
     elif what == "patients":
         patient_study(int(sys.argv[2]) if len(sys.argv) > 2 else 25)
     else:

@@ -77,58 +77,20 @@ def test_the_reports_inner_ear_is_the_patients():
     assert given.metadata["labyrinth_weights"] == [0.0] * model.labyrinth.n_modes
 
 
-@pytest.fixture(scope="module")
-def vestibule_model(tmp_path_factory):
-    """The mean patient with the vestibule and 2 mm of each canal in the fluid."""
-    out = tmp_path_factory.mktemp("gen") / "vestibule"
-    res = generate(GenerateConfig(fibers=20, vestibule=True, formats=("vtu",)), out, pictures=False)
-    return out, res
-
-
-def test_the_vestibule_is_a_current_path_in_the_cochlea_label(vestibule_model, mean_model):
-    out, res = vestibule_model
-    s = json.loads((out / "summary.json").read_text())
-    _check_model(s, full=True)  # every threshold; every label's tetrahedra fill its surfaces
-    lab = s["labyrinth"]
-    assert lab["included"] and lab["synthetic"] and lab["canal_mm"] == 2.0
-    assert lab["labyrinth_weights"] == [0.0] * 10 and lab["source"] == "the shape model's mean"
-    # the seed's label scheme: N contacts + 3 bodies, the vestibule's fluid in "cochlea"
-    assert set(s["mesh"]["labels"]) == set(json.loads((mean_model[0] / "summary.json").read_text())["mesh"]["labels"])
-    fluid = s["mesh"]["labels"]["cochlea"]["volume_mm3"]
-    alone = mean_model[1].summary["mesh"]["labels"]["cochlea"]["volume_mm3"]
-    # the fluid label holds the labyrinth's fluid less the array's silicone inside it
-    silicone = s["mesh"]["labels"]["silicone"]["volume_mm3"] + sum(
-        v["volume_mm3"] for k, v in s["mesh"]["labels"].items() if k.startswith("contact_"))
-    assert fluid == pytest.approx(lab["fluid_volume_mm3"] - silicone, rel=0.01)
-    assert fluid > 1.8 * alone  # the vestibule and canal stubs about double the fluid
-    # the cochlea is unchanged: the same insertion, inside the same lumen
-    assert s["insertion"] == mean_model[1].summary["insertion"]
-    assert lab["cochlea_volume_mm3"] == pytest.approx(res.cochlea.lumen.volume)
-    from cimodel.io import read_surface
-
-    written = read_surface(out / "fluid.stl")  # the fluid body, as meshed
-    assert written.volume == pytest.approx(lab["fluid_volume_mm3"], rel=1e-6)
-    assert not (mean_model[0] / "fluid.stl").exists()
-    mat = json.loads((out / "materials.json").read_text())
-    assert "vestibule" in mat["labels"]["cochlea"]["contents"]
-    assert "vestibule" not in json.loads((mean_model[0] / "materials.json").read_text())["labels"]["cochlea"]["contents"]
-    assert s["config"]["vestibule"] is True
-    # the duct to the vestibule crosses the path of the most basal fibres: those are left out
-    left_out = lab["fibres_left_out_oc_fraction"]
-    assert s["fibers"]["count"] == 20 - len(left_out)
-    assert all(f < 0.05 for f in left_out)
-
-
-@pytest.mark.parametrize("which", ["mean_model", "vestibule_model"])
-def test_every_fibre_compartment_lies_in_bone_tetrahedra(which, request):
+def test_every_fibre_compartment_lies_in_bone_tetrahedra(mean_model):
     """The fibres run in bone: each compartment node's containing tetrahedron is labelled
-    bone (with the vestibule's fluid in the model too)."""
+    bone (tests/pipeline/test_vestibule.py: with the vestibule's fluid in the model too)."""
+    _, res = mean_model
+    assert_fibres_in_bone(res)
+
+
+def assert_fibres_in_bone(res):
     from cimodel.geometry.vtk_objects import tet_grid
 
-    _, res = request.getfixturevalue(which)
     mesh, fibers = res.mesh, res.fibers
     nodes = fibers.points[np.isfinite(fibers.points[..., 0])]
-    cells = np.asarray(tet_grid(mesh).find_containing_cell(nodes))
+    assert len(nodes), "no fibres"
+    cells = np.asarray(tet_grid(mesh).find_containing_cell(nodes), dtype=np.int64)
     assert np.all(cells >= 0), f"{int((cells < 0).sum())} nodes outside the mesh"
     # check the locator: barycentric coordinates of each node in its tetrahedron
     t = mesh.points[mesh.tets[cells]]  # (n, 4, 3)
@@ -179,14 +141,6 @@ def test_a_patient_whose_first_draw_intersects_itself_is_drawn_again_and_built()
     assert s["insertion"]["channels_removed_with_cut"] == []
     assert s["insertion"]["depth_mm"] == pytest.approx(27.0, abs=0.01)
     _check_model(s, full=True)
-
-
-def test_vestibule_config_validation():
-    for bad in (0.2, -1.0, float("nan"), True, "2"):
-        with pytest.raises(ConfigError, match="canal_mm: expected a number of mm >= 0.5"):
-            GenerateConfig(vestibule=True, canal_mm=bad)
-    with pytest.raises(ConfigError, match="vestibule: expected true or false, got 'yes'"):
-        GenerateConfig(vestibule="yes")
 
 
 def test_config_validation(tmp_path):
@@ -281,27 +235,6 @@ def test_3_random_patients_full_and_partial():
     """A representative of the paper's study for CI: its first 3 patients × 4 insertions,
     every one built."""
     _paper_study(3, max_failures=0)
-
-
-@pytest.mark.slow  # three builds with the vestibule: about 40 s each on 2 cores
-def test_3_random_patients_with_the_vestibule():
-    """Seeded patients (their own labyrinths): every threshold, label volumes, and every
-    fibre node in bone (benchmarks/vestibule_model.py runs the mean and 25)."""
-    from cimodel.geometry.vtk_objects import tet_grid
-    from cimodel.ssm import default_model
-
-    model = default_model()
-    for seed in range(3):
-        res = build_model(GenerateConfig(seed=seed, fibers=20, vestibule=True))
-        _check_model(res.summary, full=res.summary["insertion"]["contacts_outside"] == 0)
-        lab = res.summary["labyrinth"]
-        assert lab["source"] == f"drawn with the seed {seed}"
-        assert lab["labyrinth_weights"] == list(model.sample_inner_ear(seed).metadata["labyrinth_weights"])
-        assert lab["fluid_volume_mm3"] > 1.5 * lab["cochlea_volume_mm3"]
-        nodes = res.fibers.points[np.isfinite(res.fibers.points[..., 0])]
-        cells = np.asarray(tet_grid(res.mesh).find_containing_cell(nodes))
-        assert np.all(cells >= 0)
-        assert {res.mesh.label_names[int(k)] for k in res.mesh.labels[cells]} == {"bone"}
 
 
 @pytest.mark.slow  # a surface fit and a full build: 39 s on 2 cores
