@@ -70,8 +70,9 @@ DEFAULTS_SOURCES = {
     "msh_version": "4.1, gmsh's current format",
     "from_fit": "none: a patient from --seed or --weights, or the mean",
     "vestibule": "off: the fluid body is the cochlea alone, as the paper's (section 2.4)",
-    "canal_mm": "2 mm of each semicircular canal kept from either end, with the vestibule on "
-                "(assumed; BENCHMARKS.md gives the impedance change with more or less kept)",
+    "canal_mm": "2 mm of each semicircular canal kept beyond the vestibule at either end, with the "
+                "vestibule on: keeping them whole changes the mean patient's impedances by at most 1 % "
+                "more (measured, BENCHMARKS.md)",
 }
 
 
@@ -112,8 +113,8 @@ class GenerateConfig:
         ``canal_mm``, as a current path in the ``cochlea`` label (the shape model's
         labyrinth: drawn with ``seed``, its mean otherwise; synthetic either way).
     canal_mm : float
-        Arc of each canal kept from either end with the vestibule (mm, >= 0.5; a canal is
-        kept whole when the two cuts would meet).
+        Arc of each canal kept beyond the vestibule (or the crus) at either end (mm, >= 0.5;
+        a canal is kept whole when the two cuts would meet).
     """
 
     seed: int | None = None

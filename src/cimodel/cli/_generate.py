@@ -28,7 +28,7 @@ def generate(
     pictures: bool = typer.Option(True, "--pictures/--no-pictures", help="Write report.html with pictures."),
     from_fit: Optional[Path] = typer.Option(None, "--from-fit", help="A folder written by 'cimodel fit': build that patient."),
     vestibule: Optional[bool] = typer.Option(None, "--vestibule/--no-vestibule", help="Keep the perilymph of the vestibule and the canals' first --canal-mm as a current path in the 'cochlea' label (the shape model's synthetic labyrinth; default: off, the cochlea alone)."),
-    canal_mm: Optional[float] = typer.Option(None, "--canal-mm", help="With --vestibule: mm of each semicircular canal kept from either end (default 2)."),
+    canal_mm: Optional[float] = typer.Option(None, "--canal-mm", help="With --vestibule: mm of each semicircular canal kept beyond the vestibule at either end (default 2)."),
 ) -> None:
     """Build a patient's finite-element model: mesh files, surfaces, fibres, materials, summary, report."""
     from ..pipeline import GenerateConfig
