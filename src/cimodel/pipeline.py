@@ -364,6 +364,7 @@ def _labyrinth_fluid(cochlea, config: GenerateConfig, model) -> tuple[TriSurface
     clipped = clip_labyrinth(cochlea, parts, float(config.canal_mm))
     fluid = remesh_seams(clipped, cochlea.lumen, regions=("basal_cap",), keep=("basal_cap",))
     return fluid, {"included": True, "canal_mm": float(config.canal_mm), "labyrinth_weights": v.tolist(),
+                   "fibres_left_out_oc_fraction": [],
                    "source": source, "synthetic": True,
                    "fluid_volume_mm3": float(fluid.volume), "cochlea_volume_mm3": float(cochlea.lumen.volume)}
 
@@ -537,6 +538,9 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
         # the duct from the scala vestibuli to the vestibule can cross the most basal fibres
         bundle, left_out = fibres_clear_of(bundle, fluid)
         labyrinth["fibres_left_out_oc_fraction"] = bundle.metadata.get("left_out_in_fluid", [])
+        if bundle.count == 0:  # a labyrinth across every fibre's central end: no fibres
+            logger.warning("fibres: all %d cross the labyrinth's fluid; the model has none", len(left_out))
+            bundle = None
     implanted, result, shift = _volume_mesh(cochlea, implanted, config, model, model_path, fluid)
     mesh, report = result.mesh, result.report
     timing["mesh"] = time.perf_counter() - t

@@ -79,3 +79,16 @@ def test_3_random_patients_with_the_vestibule():
         assert len(lab["fibres_left_out_oc_fraction"]) <= 1 and res.fibers.count >= 19
         assert_fibres_in_bone(res)
         assert np.isfinite(res.fluid.volume)
+
+
+@pytest.mark.slow  # one build with the vestibule and the report: about 40 s on 2 cores
+def test_a_patient_whose_labyrinth_crosses_every_fibre_is_written_without_fibres(tmp_path):
+    """Seed 4: a canal stub lies across every fibre's central end (BENCHMARKS.md). All are
+    left out, and the model is written without fibre files, the summary saying why."""
+    out = tmp_path / "p4"
+    res = generate(GenerateConfig(seed=4, vestibule=True, fibers=5, formats=("vtu",)), out)
+    s = json.loads((out / "summary.json").read_text())
+    assert res.fibers is None and s["fibers"]["count"] == 0
+    assert len(s["labyrinth"]["fibres_left_out_oc_fraction"]) == 5
+    assert not (out / "fibers.vtp").exists() and not (out / "fibres_section.png").exists()
+    assert (out / "mesh.vtu").is_file() and (out / "report.html").is_file()
