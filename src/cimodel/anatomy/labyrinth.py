@@ -96,6 +96,7 @@ from scipy.spatial import cKDTree
 
 from .._version import __version__
 from ..errors import ConfigError, GeometryError
+from ..geometry.curves import arc_length
 from ..geometry.intersections import find_intersections
 from ..geometry.surface import TriSurface
 from ..geometry.topology import vertex_components
@@ -1227,23 +1228,24 @@ def _arrays(man) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             np.asarray(mesh.tri_verts).astype(np.int64), np.asarray(mesh.face_id).astype(np.int64))
 
 
-def _regions_by_id(fid: np.ndarray, offsets: Mapping[str, int], lumen: TriSurface
-                   ) -> dict[str, np.ndarray]:
+def _regions_by_id(fid: np.ndarray, offsets: Mapping[str, int], lumen: TriSurface,
+                   whole: tuple[str, ...] = ("round_window",)) -> dict[str, np.ndarray]:
     """Face regions of a union by identity: the part each face came from (by its id's
     offset) and the lumen's named regions (a face cut in two keeps its id on both pieces).
-    Raises :class:`GeometryError` if a face of the lumen's round window was covered or cut."""
+    Raises :class:`GeometryError` if a face of a region in ``whole`` was covered or cut."""
     names = list(offsets)
     part_of = np.searchsorted(np.array([offsets[k] for k in names]), fid, side="right") - 1
     regions = {k: np.flatnonzero(part_of == i) for i, k in enumerate(names)}
     for name, ids in lumen.regions.items():
         regions[name] = np.flatnonzero(np.isin(fid, ids))
-    rw_ids = lumen.regions["round_window"]
-    rw_kept, rw_count = np.unique(fid[regions["round_window"]], return_counts=True)
-    n_covered = len(rw_ids) - len(rw_kept)
-    n_cut = int(np.count_nonzero(rw_count > 1))
-    if n_covered or n_cut:
-        raise GeometryError(f"round_window: of its {len(rw_ids)} faces, {n_covered} were covered "
-                            f"and {n_cut} cut by the labyrinth's other parts (expected none)")
+    for name in whole:
+        ids = lumen.regions[name]
+        kept, count = np.unique(fid[regions[name]], return_counts=True)
+        n_covered = len(ids) - len(kept)
+        n_cut = int(np.count_nonzero(count > 1))
+        if n_covered or n_cut:
+            raise GeometryError(f"{name}: of its {len(ids)} faces, {n_covered} were covered "
+                                f"and {n_cut} cut by the labyrinth's other parts (expected none)")
     return regions
 
 
@@ -1416,15 +1418,7 @@ def clip_labyrinth(cochlea: Cochlea, parts: LabyrinthParts, canal_mm: float | No
         ves = _vestibule_from_points(parts.meshes["vestibule"][0], parts.landmarks["vestibule_axes"][1])
         for name in CANALS:
             part, rings = parts.landmarks[f"centreline_{name}"]
-            # the arc is counted from where the canal leaves the vestibule (its rings' ends
-            # are buried in it, or in the crus)
-            inside = ves.level(meshes[part][0][rings].mean(axis=1)) < 1.0
-            start = int(np.argmin(inside)) if inside[0] else 0
-            end = len(rings) - 1 - int(np.argmin(inside[::-1])) if inside[-1] else len(rings) - 1
-            centre = meshes[part][0][rings].mean(axis=1)
-            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centre, axis=0), axis=1))])
-            cut, ends = _cut_canal(*meshes[part], rings, float(canal_mm) + arc[start],
-                                   float(canal_mm) + arc[-1] - arc[end])
+            cut, ends = _cut_canal(*meshes[part], rings, float(canal_mm), ves)
             if ends is not None:  # else the two cuts would meet: the canal whole
                 meshes[part], caps[name] = cut, ends
     mans, offsets = _manifolds({"cochlea": (lumen.points, lumen.faces), **meshes})
@@ -1433,32 +1427,31 @@ def clip_labyrinth(cochlea: Cochlea, parts: LabyrinthParts, canal_mm: float | No
         raise GeometryError(f"clip_labyrinth: the union failed ({out.status()})")
     pts, faces, fid = _arrays(out)
     check_labyrinth(TriSurface(pts, faces), self_intersection=False)
-    regions = _regions_by_id(fid, offsets, lumen)
-    kept, count = np.unique(fid[regions["basal_cap"]], return_counts=True)
-    if len(kept) != len(lumen.regions["basal_cap"]) or np.any(count > 1):
-        raise GeometryError(f"basal_cap: of its {len(lumen.regions['basal_cap'])} faces, "
-                            f"{len(lumen.regions['basal_cap']) - len(kept)} were covered and "
-                            f"{int(np.count_nonzero(count > 1))} cut by the labyrinth's other parts "
-                            "(expected none: the array enters through the cap, which must stay one plane)")
+    # the array enters through the basal cap, which must stay one plane: whole, as the window
+    regions = _regions_by_id(fid, offsets, lumen, whole=("round_window", "basal_cap"))
     cap_ids = [offsets[f"canal_{name}"] + ids for name, ends in caps.items() for ids in ends]
     regions["canal_cap"] = np.flatnonzero(np.isin(fid, np.concatenate(cap_ids or [np.zeros(0, np.int64)])))
     return TriSurface(pts, faces, regions)
 
 
-def _cut_canal(pts: np.ndarray, faces: np.ndarray, rings: np.ndarray, keep_start: float,
-               keep_end: float) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray] | None]:
-    """A canal tube cut across its rings ``keep_start`` and ``keep_end`` mm of arc from its
-    two ends, the middle dropped and each cut closed by a fan (outward normals).
+def _cut_canal(pts: np.ndarray, faces: np.ndarray, rings: np.ndarray, keep_mm: float,
+               ves: _Vestibule) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray] | None]:
+    """A canal tube cut across its rings ``keep_mm`` of arc beyond the vestibule ``ves`` at
+    either end, the middle dropped and each cut closed by a fan (outward normals).
 
-    ``rings`` is ``(k, r)``: the vertex indices of the tube's rings along its centreline.
-    Returns ``((points, faces), (start_cap, end_cap))``: the closed stubs (vertices
-    renumbered) and the indices of each cap's faces; ``((pts, faces), None)`` if the two
-    cuts would meet.
+    ``rings`` is ``(k, r)``: the vertex indices of the tube's rings along its centreline,
+    whose ends are buried in the vestibule (or the crus): the arc is counted from the first
+    and the last ring outside the vestibule. Returns ``((points, faces), (start_cap,
+    end_cap))``: the closed stubs (vertices renumbered) and the indices of each cap's
+    faces; ``((pts, faces), None)`` if the two cuts would meet.
     """
     centre = pts[rings].mean(axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centre, axis=0), axis=1))])
-    j1 = int(np.searchsorted(arc, keep_start))
-    j2 = int(np.searchsorted(arc, arc[-1] - keep_end, side="right")) - 1
+    arc = arc_length(centre)
+    inside = ves.level(centre) < 1.0
+    start = int(np.argmin(inside)) if inside[0] else 0
+    end = len(rings) - 1 - int(np.argmin(inside[::-1])) if inside[-1] else len(rings) - 1
+    j1 = int(np.searchsorted(arc, arc[start] + keep_mm))
+    j2 = int(np.searchsorted(arc, arc[end] - keep_mm, side="right")) - 1
     if j2 - j1 < 2:
         return (pts, faces), None
     # the tube's vertices are numbered along it (_sweep): those before the first ring (the
