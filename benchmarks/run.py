@@ -121,8 +121,7 @@ def _generate():
 @bench("the mean patient's final surfaces meshed by gmsh alone (mesh_soup in-process: HXT, optimisers, checks)", "", 3, None)
 def _bare_mesher():
     from cimodel.geometry.surface import TriSurface
-    from cimodel.insertion.pipeline import insert_array
-    from cimodel.pipeline import GenerateConfig, _electrode_surface, _insert_with_margin
+    from cimodel.pipeline import GenerateConfig, _electrode_surface, _insertion
     from cimodel.ssm import default_model, default_model_path
     from cimodel.volume.mesher import MeshingOptions, mesh_soup
     from cimodel.volume.quality import QualityThresholds
@@ -130,7 +129,7 @@ def _bare_mesher():
 
     model = default_model()
     cochlea = model.instance()
-    implanted = _insert_with_margin(insert_array, cochlea, GenerateConfig(), model, default_model_path())
+    implanted, _ = _insertion(cochlea, GenerateConfig(), model, default_model_path())
     lumen = cochlea.lumen
     surfaces = ModelSurfaces(cochlea=TriSurface(lumen.points, lumen.faces, {"round_window": lumen.regions["basal_cap"]}),
                              electrode=_electrode_surface(implanted))

@@ -1,6 +1,6 @@
 """The volume model with the vestibule: how much labyrinth to keep, and does it mesh.
 
-Three studies (``python benchmarks/vestibule_model.py seams|impedance|patients``):
+Four studies (``python benchmarks/vestibule_model.py seams|impedance|patients|patients-cochlea``):
 
 ``seams [N]``
     N shape-model ears (default 30, seeds 0 …): the fluid body cut at the default
@@ -22,7 +22,10 @@ Three studies (``python benchmarks/vestibule_model.py seams|impedance|patients``
     ``canal_mm``): all quality thresholds, label volumes within 1 %, every fibre node in a
     bone tetrahedron, and the time, two patients at a time.
 
-Both are population-scale or slow runs (minutes), so they are benchmarks, not tests.
+``patients-cochlea [N]``
+    The same patients without the vestibule (``cimodel generate``'s default).
+
+All are population-scale or slow runs (minutes), so they are benchmarks, not tests.
 """
 
 from __future__ import annotations
@@ -118,13 +121,14 @@ def impedance_study(cases=(None, 0.5, 1.0, 2.0, 4.0, 30.0)) -> list[dict]:
     return rows
 
 
-def _patient(seed: int | None) -> dict:
+def _patient(job: tuple[int | None, bool]) -> dict:
     from cimodel.geometry.vtk_objects import tet_grid
     from cimodel.pipeline import GenerateConfig, build_model
 
+    seed, vestibule = job
     t = time.perf_counter()
     try:
-        res = build_model(GenerateConfig(seed=seed, fibers=20, vestibule=True))
+        res = build_model(GenerateConfig(seed=seed, fibers=20, vestibule=vestibule))
     except Exception as exc:  # a benchmark records every failure, of any kind
         return {"seed": seed, "error": f"{type(exc).__name__}: {exc}"[:300], "s": time.perf_counter() - t}
     s = res.summary["mesh"]
@@ -132,18 +136,19 @@ def _patient(seed: int | None) -> dict:
     nodes = res.fibers.points[np.isfinite(res.fibers.points[..., 0])]
     cells = np.asarray(tet_grid(res.mesh).find_containing_cell(nodes), dtype=np.int64).reshape(-1)
     names = {res.mesh.label_names[int(k)] for k in res.mesh.labels[cells[cells >= 0]]}
+    lab = res.summary.get("labyrinth", {})
     return {"seed": seed, "tetrahedra": s["tetrahedra"], "q": q,
             "thresholds": q["mean"] >= THRESH["mean"] and q["min"] >= THRESH["min"] and q["p01"] >= THRESH["p01"],
             "volume_error_max_pct": max(abs(v["volume_error_pct"]) for v in s["labels"].values()),
             "fibres_in_bone": bool(np.all(cells >= 0)) and names <= {"bone"},
-            "fibres_left_out": len(res.summary["labyrinth"]["fibres_left_out_oc_fraction"]),
-            "fluid_mm3": res.summary["labyrinth"]["fluid_volume_mm3"],
-            "cochlea_mm3": res.summary["labyrinth"]["cochlea_volume_mm3"],
+            "fibres_left_out": len(lab.get("fibres_left_out_oc_fraction", ())),
+            "fluid_mm3": lab.get("fluid_volume_mm3"), "cochlea_mm3": lab.get("cochlea_volume_mm3"),
+            "depth_mm": res.summary["insertion"]["depth_mm"],
             "mesh_s": res.summary["timing_s"]["mesh"], "s": time.perf_counter() - t}
 
 
-def patient_study(n: int = 25) -> list[dict]:
-    seeds = [None, *range(n)]
+def patient_study(n: int = 25, vestibule: bool = True) -> list[dict]:
+    seeds = [(s, vestibule) for s in (None, *range(n))]
     t = time.perf_counter()
     rows = []
     with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
@@ -172,7 +177,7 @@ if __name__ == "__main__":
     elif what == "impedance":  # optional: the canal_mm values ("none" = the cochlea alone, 30 = whole)
         impedance_study([None if x == "none" else float(x) for x in sys.argv[2].split(",")]
                         if len(sys.argv) > 2 else (None, 0.5, 1.0, 2.0, 4.0, 30.0))
-    elif what == "patients":
-        patient_study(int(sys.argv[2]) if len(sys.argv) > 2 else 25)
+    elif what in ("patients", "patients-cochlea"):  # with the vestibule, or the cochlea alone
+        patient_study(int(sys.argv[2]) if len(sys.argv) > 2 else 25, vestibule=what == "patients")
     else:
-        raise SystemExit(f"expected 'seams', 'impedance' or 'patients', got {what!r}")
+        raise SystemExit(f"expected 'seams', 'impedance', 'patients' or 'patients-cochlea', got {what!r}")

@@ -51,8 +51,21 @@ class MeshingError(CimodelError):
 
 
 class DuctTooNarrowError(InsertionError):
-    """The scala tympani is too narrow for the array with the requested fluid film between
-    array and wall (the pipeline tries a thinner film)."""
+    """The scala tympani is too narrow for the array: a rod node overlaps the wall after
+    repositioning, even with the thinnest fluid film between array and wall.
+
+    Attributes
+    ----------
+    nodes : tuple of int
+        The rod nodes (indices into the trajectory, tip first) left overlapping the wall.
+    """
+
+    def __init__(self, message: str, nodes: tuple[int, ...] = ()) -> None:
+        super().__init__(message)
+        self.nodes = tuple(int(i) for i in nodes)
+
+    def __reduce__(self):
+        return type(self), (str(self), self.nodes)
 
 
 class QualityError(MeshingError):

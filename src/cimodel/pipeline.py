@@ -29,7 +29,6 @@ from .anatomy.measures import cochlear_angles
 from .errors import (
     CimodelError,
     ConfigError,
-    DuctTooNarrowError,
     GeometryError,
     QualityError,
     RoundWindowPlaneError,
@@ -38,6 +37,7 @@ from .export import write, write_materials_json
 from .fibers import FiberConfig, build_fibers, fibres_clear_of
 from .fibers.io import write_fibers_csv, write_fibers_vtp
 from .fit import load_fit
+from .geometry.intersections import find_intersections
 from .geometry.surface import TriSurface
 from .insertion.pipeline import INSERTION_KEYS, insert_array
 from .io import write_surface
@@ -251,22 +251,6 @@ def _electrode_surface(implanted):
                             contact_channel=implanted.mesh.contact_channel)
 
 
-def _insert_with_margin(insert_array, cochlea, config: GenerateConfig, model, model_path):
-    """Insert with the configured fluid film between array and wall, thinner where the
-    scala tympani is too narrow for it (down to the insertion's own 0.01 mm)."""
-    margins = [m for m in (config.wall_margin_mm, 0.04, 0.02, 0.01) if m <= config.wall_margin_mm]
-    last = None
-    for m in margins:
-        try:
-            return insert_array(cochlea, config.electrode, depth_mm=config.depth_mm,
-                                contacts_out=config.contacts_out, insertion=config.insertion,
-                                model=model, model_path=model_path, wall_margin_mm=m)
-        except DuctTooNarrowError as exc:
-            logger.info("fluid film of %.2f mm does not fit: %s", m, exc)
-            last = exc
-    raise last
-
-
 #: The libraries whose versions decide the numbers of a model (recorded in summary.json).
 _SOFTWARE = ("numpy", "scipy", "gmsh", "meshio", "manifold3d", "mmgpy")
 
@@ -326,16 +310,62 @@ def _shape_model(config: GenerateConfig):
     return model, model_path, w, rejected, fit
 
 
+#: How many times :func:`_insertion` withdraws an array whose surface crosses the wall.
+_WITHDRAWALS = 3
+#: Withdrawn beyond the most basal crossing (mm): about one of the array's triangles.
+_WITHDRAW_PAST_MM = 0.1
+
+
+def _wall_crossing_s(cochlea, implanted) -> float | None:
+    """The largest arc length from the array's tip (mm) of a triangle of the placed array
+    that crosses the cochlea's wall (the basal cap, which the array leaves through, aside),
+    or None if none does."""
+    wall = cochlea.lumen
+    side = np.delete(wall.faces, wall.regions["basal_cap"], axis=0)
+    mesh = implanted.mesh
+    pairs = find_intersections(np.vstack([wall.points, implanted.placement.points]),
+                               np.vstack([side, mesh.faces + len(wall.points)])).pairs
+    across = pairs[(pairs[:, 0] < len(side)) != (pairs[:, 1] < len(side))]
+    if not len(across):
+        return None
+    faces = np.where(across[:, 0] >= len(side), across[:, 0], across[:, 1]) - len(side)
+    return float(np.clip(mesh.points[mesh.faces[faces].ravel(), 2], 0.0, None).max())
+
+
 def _insertion(cochlea, config: GenerateConfig, model, model_path):
-    """The inserted array (see :func:`_insert_with_margin`), with no more channels than the
-    volume model labels (:data:`cimodel.materials.N_CHANNELS`)."""
-    implanted = _insert_with_margin(insert_array, cochlea, config, model, model_path)
+    """The inserted array, with no more channels than the volume model labels
+    (:data:`cimodel.materials.N_CHANNELS`), and how far (mm) it was withdrawn from where
+    it crossed the wall.
+
+    The fluid film between array and wall is ``config.wall_margin_mm`` wherever the scala
+    tympani has room for it, thinner only where it has not (near the tip in a narrow apex;
+    :func:`cimodel.insertion.pipeline.patient_trajectory`), so no retry with a thinner film
+    for the whole array is needed. The rod is kept clear of the swept lumen at its nodes;
+    where the lumen's sections turn fast (near the helicotrema) the array's surface between
+    them can still cross the meshed wall (seed 9: by 0.03 mm within 0.5 mm of the tip), which
+    the mesher would refuse. Such an array is withdrawn along its trajectory past the most
+    basal crossing, a shallower insertion (not for ``contacts_out``, whose depth is the
+    channels'; the mesher's own check then says where it crosses).
+    """
+    kwargs = dict(insertion=config.insertion, model=model, model_path=model_path,
+                  wall_margin_mm=config.wall_margin_mm)
+    implanted = insert_array(cochlea, config.electrode, depth_mm=config.depth_mm,
+                             contacts_out=config.contacts_out, **kwargs)
+    withdrawn = 0.0
+    for _ in range(_WITHDRAWALS if config.contacts_out is None else 0):
+        s = _wall_crossing_s(cochlea, implanted)
+        if s is None:
+            break
+        depth = implanted.measures["depth_mm"] - s - _WITHDRAW_PAST_MM
+        logger.info("the array crosses the wall within %.2f mm of its tip: withdrawn to %.2f mm", s, depth)
+        withdrawn += s + _WITHDRAW_PAST_MM
+        implanted = insert_array(cochlea, config.electrode, depth_mm=depth, **kwargs)
     if implanted.design.n_channels > N_CHANNELS:
         raise ConfigError(
             f"electrode: {implanted.design.name} has {implanted.design.n_channels} channels; the volume "
             f"model labels {N_CHANNELS} (contact_1 … contact_{N_CHANNELS})"
         )
-    return implanted
+    return implanted, withdrawn
 
 
 #: Depth changes (mm, outwards) tried in turn when meshing fails in a way a slightly
@@ -373,8 +403,12 @@ def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, 
     """Mesh the implanted cochlea (or the fluid body ``fluid`` holding it), moving the array
     out a little if meshing fails.
 
-    Returns ``(implanted, result, shift)``: the array as meshed (re-inserted if moved), the
-    mesher's result and the depth change (mm, 0 or negative).
+    Returns ``(implanted, result, shift, retries)``: the array as meshed (re-inserted if
+    moved), the mesher's result, the depth change (mm, 0 or negative) and the record of the
+    retries: every optimiser pass beyond the mesher's first, in the meshing that succeeded and
+    in those that failed, and every meshing again with the array moved
+    (``summary.json["retries"]``, to which :func:`build_model` adds the array's withdrawal
+    from the wall, :func:`_insertion`; 0 when the first mesh meets the thresholds).
     """
     es = _electrode_surface(implanted)
     options = MeshingOptions(soup=SoupOptions(box_margin=config.box_margin_mm), thresholds=QualityThresholds())
@@ -385,6 +419,7 @@ def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, 
     lumen = cochlea.lumen if fluid is None else fluid
     lumen_for_mesh = TriSurface(lumen.points, lumen.faces, {"round_window": lumen.regions["basal_cap"]})
     depth0 = implanted.measures["depth_mm"]
+    failed: list[dict[str, Any]] = []
     for shift in _DEPTH_SHIFTS_MM:
         if shift:
             # Move the array out by a few hundredths of a millimetre. A contact is 0.4 mm
@@ -407,7 +442,13 @@ def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, 
             if shift == _DEPTH_SHIFTS_MM[-1]:
                 raise
             logger.info("meshing failed (%s); retrying with the array moved", exc)
-    return implanted, result, shift
+            # a quality failure ran every optimiser; a ring in the plane is found before any
+            passes = [m or "default" for m in options.optimizers] if isinstance(exc, QualityError) else []
+            failed.append({"depth_shift_mm": float(shift), "error": type(exc).__name__, "optimizers": passes})
+    done = list(result.report.optimizers_run)
+    retries = {"count": len(failed) + sum(len(f["optimizers"]) for f in failed) + len(done),
+               "remeshed_with_the_array_moved": failed, "optimizers": done}
+    return implanted, result, shift, retries
 
 
 def _label_contents(labyrinth: Mapping[str, Any]) -> dict[str, str]:
@@ -445,7 +486,8 @@ def _label_summary(mesh, report) -> dict[str, dict[str, Any]]:
 
 
 def _summary(config: GenerateConfig, *, model, w, rejected, fit, anatomy, cochlea, implanted, shift,
-             bundle, mesh, report, quality, materials, stimulation, timing, labyrinth) -> dict[str, Any]:
+             bundle, mesh, report, quality, materials, stimulation, timing, labyrinth,
+             retries) -> dict[str, Any]:
     """The content of ``summary.json`` (see :func:`generate`); ``quality`` is the mesh's
     :func:`cimodel.volume.quality.quality_report`."""
     ins = implanted.measures
@@ -485,6 +527,7 @@ def _summary(config: GenerateConfig, *, model, w, rejected, fit, anatomy, cochle
             "folder": str(config.from_fit), "kind": fit.kind, "mean_residual_mm": fit.mean_residual_mm,
             "pose_model_to_image": np.asarray(fit.pose).tolist(),
             "note": "the model is in the shape model's frame; this pose maps it onto the fitted image"},
+        "retries": retries,
         "timing_s": timing,
     }
 
@@ -522,7 +565,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
 
     say("insertion")
     t = time.perf_counter()
-    implanted = _insertion(cochlea, config, model, model_path)
+    implanted, withdrawn = _insertion(cochlea, config, model, model_path)
     timing["insertion"] = time.perf_counter() - t
 
     say("fibres")
@@ -541,7 +584,9 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
         if bundle.count == 0:  # a labyrinth across every fibre's central end: no fibres
             logger.warning("fibres: all %d cross the labyrinth's fluid; the model has none", len(left_out))
             bundle = None
-    implanted, result, shift = _volume_mesh(cochlea, implanted, config, model, model_path, fluid)
+    implanted, result, shift, retries = _volume_mesh(cochlea, implanted, config, model, model_path, fluid)
+    retries = {**retries, "count": retries["count"] + int(withdrawn > 0),
+               "array_withdrawn_from_the_wall_mm": withdrawn}
     mesh, report = result.mesh, result.report
     timing["mesh"] = time.perf_counter() - t
 
@@ -555,7 +600,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
     summary = _summary(config, model=model, w=w, rejected=rejected, fit=fit, anatomy=anatomy,
                        cochlea=cochlea, implanted=implanted, shift=shift, bundle=bundle, mesh=mesh,
                        report=report, quality=quality, materials=materials, stimulation=stimulation,
-                       timing=timing, labyrinth=labyrinth)
+                       timing=timing, labyrinth=labyrinth, retries=retries)
     return GenerateResult(cochlea=cochlea, implanted=implanted, fibers=bundle, soup=result.soup, mesh=mesh,
                           mesh_report=report,
                           materials=materials, stimulation=stimulation, summary=summary, fluid=fluid)

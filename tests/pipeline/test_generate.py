@@ -55,6 +55,9 @@ def test_generate_writes_every_file(mean_model):
     assert s["fibers"] == {"count": 20, "compartments": 50}
     assert {"nodes", "tetrahedra", "labels", "quality", "intersections"} <= set(s["mesh"])
     assert {"total", "anatomy", "insertion", "fibers", "mesh", "export"} <= set(s["timing_s"])
+    r = s["retries"]  # the mean patient meshes in one pass
+    assert r == {"count": len(r["optimizers"]), "remeshed_with_the_array_moved": [],
+                 "optimizers": list(res.mesh_report.optimizers_run), "array_withdrawn_from_the_wall_mm": 0.0}
     assert s["synthetic"] is True
     import gmsh
     assert s["software"]["gmsh"] == gmsh.__version__ and s["software"]["numpy"] == np.__version__
@@ -264,32 +267,73 @@ def test_generate_from_a_fit(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
-def test_the_fluid_film_is_thinned_on_the_error_type_not_its_words():
-    """The pipeline reacts to DuctTooNarrowError whatever it says, and to nothing else."""
+def test_typed_errors_survive_the_trip_from_a_worker_process():
+    """A pipeline's workers send their errors back pickled: the type and what it carries stay."""
     import pickle
 
-    from cimodel.errors import DuctTooNarrowError, InsertionError, IntersectionError
-    from cimodel.pipeline import _insert_with_margin
+    from cimodel.errors import DuctTooNarrowError, IntersectionError
 
-    tried = []
-
-    def narrow_above(limit, exc_type):
-        def insert(cochlea, electrode, *, wall_margin_mm, **kw):
-            tried.append(wall_margin_mm)
-            if wall_margin_mm > limit:
-                raise exc_type("some other words")
-            return wall_margin_mm
-        return insert
-
-    cfg = GenerateConfig()
-    assert _insert_with_margin(narrow_above(0.03, DuctTooNarrowError), None, cfg, None, None) == 0.02
-    assert tried == [0.06, 0.04, 0.02]
-    tried.clear()
-    with pytest.raises(InsertionError, match="some other words"):  # another insertion failure
-        _insert_with_margin(narrow_above(0.03, InsertionError), None, cfg, None, None)
-    assert tried == [0.06]
-    with pytest.raises(DuctTooNarrowError):  # thinner than 0.01 mm is not tried
-        _insert_with_margin(narrow_above(0.0, DuctTooNarrowError), None, cfg, None, None)
+    back = pickle.loads(pickle.dumps(DuctTooNarrowError("y", nodes=(3, 1))))
+    assert type(back) is DuctTooNarrowError and back.nodes == (3, 1) and str(back) == "y"
     # the typed errors survive the trip from a worker process
     back = pickle.loads(pickle.dumps(IntersectionError("x", kinds={"a x b": 2})))
     assert type(back) is IntersectionError and back.kinds == {"a x b": 2} and str(back) == "x"
+
+
+def test_every_retry_is_recorded(monkeypatch):
+    """A quality failure (every optimiser ran), a ring in the round-window plane (none ran),
+    then a mesh after one extra pass: 2 meshings again, 3 + 0 + 1 optimiser passes."""
+    from types import SimpleNamespace
+
+    import cimodel.pipeline as pl
+    from cimodel.errors import QualityError, RoundWindowPlaneError
+    from cimodel.insertion.pipeline import insert_array
+    from cimodel.ssm import default_model, default_model_path
+
+    outcomes = [QualityError("slivers"), RoundWindowPlaneError("ring"),
+                SimpleNamespace(report=SimpleNamespace(optimizers_run=("Relocate3D",)))]
+
+    def fake_mesh_model(surfaces, options):
+        out = outcomes.pop(0)
+        if isinstance(out, Exception):
+            raise out
+        return out
+
+    monkeypatch.setattr(pl, "mesh_model", fake_mesh_model)
+    model = default_model()
+    cochlea = model.instance(np.zeros(model.n_modes))
+    config = GenerateConfig(fibers=0)
+    path = default_model_path()  # the shipped reference insertion, not simulated again
+    implanted = insert_array(cochlea, config.electrode, model=model, model_path=path,
+                             wall_margin_mm=config.wall_margin_mm)
+    moved, _, shift, retries = pl._volume_mesh(cochlea, implanted, config, model, path)
+    assert shift == pl._DEPTH_SHIFTS_MM[2]
+    np.testing.assert_allclose(moved.measures["depth_mm"], implanted.measures["depth_mm"] + shift, atol=1e-6)
+    n_opt = len(pl.MeshingOptions().optimizers)
+    assert retries == {
+        "count": 2 + n_opt + 1,
+        "remeshed_with_the_array_moved": [
+            {"depth_shift_mm": 0.0, "error": "QualityError", "optimizers": ["Relocate3D", "default", "Netgen"]},
+            {"depth_shift_mm": pl._DEPTH_SHIFTS_MM[1], "error": "RoundWindowPlaneError", "optimizers": []}],
+        "optimizers": ["Relocate3D"]}
+
+
+def test_an_array_that_crosses_the_wall_is_withdrawn_past_the_crossing():
+    """Seed 9: the rod's nodes clear the swept lumen, but within 0.5 mm of its tip the
+    array's surface crossed the meshed wall by 0.03 mm (where the lumen's sections turn fast
+    near the helicotrema). The volume model withdraws it past the crossing."""
+    import cimodel.pipeline as pl
+    from cimodel.insertion.pipeline import insert_array
+    from cimodel.ssm import default_model, default_model_path
+
+    model, path = default_model(), default_model_path()
+    cochlea = model.instance(model.sample(9).weights)
+    config = GenerateConfig(seed=9)
+    placed = insert_array(cochlea, config.electrode, model=model, model_path=path,
+                          wall_margin_mm=config.wall_margin_mm)
+    s = pl._wall_crossing_s(cochlea, placed)
+    assert s is not None and 0.0 < s < 1.0  # the tip crosses
+    implanted, withdrawn = pl._insertion(cochlea, config, model, path)
+    assert pl._wall_crossing_s(cochlea, implanted) is None
+    assert withdrawn >= s + pl._WITHDRAW_PAST_MM - 1e-9
+    np.testing.assert_allclose(implanted.measures["depth_mm"], placed.measures["depth_mm"] - withdrawn, atol=1e-6)

@@ -41,6 +41,7 @@ COLUMNS: Mapping[str, tuple[tuple[str, ...], str, str]] = {
     "q_min": (("mesh", "quality", "min"), "", "Q_tet minimum"),
     "q_p01": (("mesh", "quality", "p01"), "", "Q_tet 1st percentile"),
     "time_s": (("timing_s", "total"), "s", "time per model"),
+    "retries": (("retries", "count"), "", "meshing retries (optimiser passes beyond the first, meshings with the array moved)"),
     "draws_rejected": (("draws_rejected",), "", "shape draws rejected as no anatomy (reasons in summary.json)"),
 }
 
@@ -113,7 +114,7 @@ def _plot(path: Path, rows: Sequence[Mapping[str, Any]], synthetic: bool = True)
     import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator
 
-    names = [n for n in COLUMNS if n not in ("labels", "q_std", "draws_rejected")]
+    names = [n for n in COLUMNS if n not in ("labels", "q_std", "draws_rejected", "retries")]
     insertions = sorted({str(r["insertion"]) for r in rows if r["status"] == "done"},
                         key=lambda s: (s != "full", s))
     ncol = 4

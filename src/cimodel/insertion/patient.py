@@ -27,6 +27,37 @@ __all__ = ["scala_tympani_lumen", "SectionCoordinates", "to_section_coordinates"
 logger = logging.getLogger(__name__)
 
 
+#: A section whose plane holds less than this share of the radial direction (its normal
+#: within 30° of the radius: rings tilted towards the modiolus near the helicotrema, in
+#: about 1 patient in 100) takes its e1 from the previous section instead.
+_MIN_RADIAL_SHARE = 0.5
+
+
+def _transported_where_oblique(e1: np.ndarray, radial_norm: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Unit e1 ``(n, 3)``: the radial direction in each section plane, where it is well
+    defined; elsewhere the neighbouring section's e1 projected into this plane.
+
+    ``e1`` is the radial direction projected into the planes of normals ``t`` ``(n, 3)``,
+    ``radial_norm`` ``(n,)`` the length before projection. Where the plane is nearly
+    normal to the radius the projection is short and swings from one section to the next
+    (a 170° turn in one step was seen), which the swept lumen rightly refuses.
+    """
+    share = np.linalg.norm(e1, axis=1) / np.maximum(radial_norm, 1e-12)
+    good = share >= _MIN_RADIAL_SHARE
+    if not good.any():
+        raise InsertionError("the scala tympani rings are nowhere normal to the cochlea's spiral")
+    out = e1 / np.maximum(np.linalg.norm(e1, axis=1, keepdims=True), 1e-300)
+    first = int(np.argmax(good))
+    order = list(range(first + 1, len(out))) + list(range(first - 1, -1, -1))
+    for i in order:
+        if good[i]:
+            continue
+        prev = out[i - 1] if i > first else out[i + 1]
+        v = prev - (prev @ t[i]) * t[i]
+        out[i] = v / np.linalg.norm(v)
+    return out
+
+
 def _section_frames(rings: np.ndarray, axis_point: np.ndarray, axis_dir: np.ndarray):
     """Origins ``(n, 3)``, frames ``(n, 3, 3)`` (rows t, e1, e2) and CCW profiles ``(n, m, 2)``."""
     centres = rings.mean(axis=1)
@@ -39,7 +70,7 @@ def _section_frames(rings: np.ndarray, axis_point: np.ndarray, axis_dir: np.ndar
     # e1: away from the modiolar axis, in the section plane
     radial = centres - axis_point - np.outer((centres - axis_point) @ axis_dir, axis_dir)
     e1 = radial - np.einsum("ij,ij->i", radial, t)[:, None] * t
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e1 = _transported_where_oblique(e1, np.linalg.norm(radial, axis=1), t)
     e2 = np.cross(t, e1)
     frames = np.stack([t, e1, e2], axis=1)
     prof = np.stack([np.einsum("nmk,nk->nm", x, e1), np.einsum("nmk,nk->nm", x, e2)], axis=-1)
@@ -124,12 +155,31 @@ def from_section_coordinates(lumen: SweptLumen, coords: SectionCoordinates) -> n
     return o + q[:, :1] * e1 + q[:, 1:] * e2 + coords.axial_mm[:, None] * t
 
 
+#: clear_of_wall's relaxation: every this many passes, a node still too close to the wall
+#: is asked this much less clearance (mm), down to its ``min_margin_mm``.
+_RELAX_EVERY = 50
+_RELAX_STEP_MM = 0.01
+
+
+def _per_node(value: float | np.ndarray, n: int, name: str) -> np.ndarray:
+    """``value`` (mm) as a fresh ``(n,)`` array of finite values >= 0, or a ConfigError."""
+    v = np.array(value, dtype=np.float64)
+    if v.ndim == 0:
+        v = np.full(n, float(v))
+    if v.shape != (n,):
+        raise ConfigError(f"{name}: expected a float or shape ({n},), got shape {v.shape}")
+    if not np.all(np.isfinite(v) & (v >= 0)):
+        raise ConfigError(f"{name}: expected finite values >= 0 mm, got a minimum of {np.nanmin(v)}")
+    return v
+
+
 def clear_of_wall(
     lumen: SweptLumen,
     points: np.ndarray,
     radius_mm: np.ndarray,
     *,
-    margin_mm: float = 0.01,
+    margin_mm: float | np.ndarray = 0.01,
+    min_margin_mm: float | None = None,
     iterations: int = 300,
     tolerance_mm: float = 0.005,
     smooth: float = 0.05,
@@ -141,24 +191,57 @@ def clear_of_wall(
     everywhere, an overlap of the rod with the wall up to ``tolerance_mm`` is accepted;
     beyond that :class:`~cimodel.errors.DuctTooNarrowError` says the lumen is too narrow
     for the rod.
+
+    Parameters
+    ----------
+    lumen : SweptLumen
+    points : (n, 3) float, mm
+        Rod nodes.
+    radius_mm : (n,) float, mm
+        Rod radius at each node.
+    margin_mm : float or (n,) float, mm
+        Clearance beyond the radius, one for all nodes or one each.
+    min_margin_mm : float or (n,) float, mm, optional
+        If given, a node still too close to the wall after each 50 passes is asked
+        0.01 mm less clearance, down to this (a section too small for its clearance
+        otherwise pushes the node from wall to wall until the passes run out), and a node
+        left nearer the wall than its radius plus this is an error. Without it, a node
+        short of its margin is accepted if it does not overlap the wall.
+
+    Returns
+    -------
+    (n, 3) float, mm
+        The moved nodes.
     """
     x = as_points(points, "points").copy()
     x0 = x.copy()
     r = np.asarray(radius_mm, dtype=np.float64)
     if r.shape != (len(x),):
         raise ConfigError(f"radius_mm: expected shape ({len(x)},), got {r.shape}")
-    need = r + margin_mm
+    m = _per_node(margin_mm, len(x), "margin_mm")
+    if min_margin_mm is not None:
+        floor = np.minimum(m, _per_node(min_margin_mm, len(x), "min_margin_mm"))
     excess = None
-    for _ in range(iterations):
+    stuck = None
+    for it in range(iterations):
         gap, grad = lumen.gap_and_gradient(x)
-        excess = gap + need  # > 0: closer to the wall than radius + margin
+        excess = gap + r + m  # > 0: closer to the wall than radius + margin
         bad = excess > 0
         if not bad.any():
             return x
+        if min_margin_mm is not None and it % _RELAX_EVERY == _RELAX_EVERY - 1:
+            if np.all(m[bad] <= floor[bad]):
+                # every node still too close asks no more than its floor already: if 50
+                # passes more did not bring the worst overlap down, more passes will not
+                worst = float((gap + r)[bad].max())
+                if stuck is not None and worst > stuck - 1e-4:
+                    break
+                stuck = worst
+            m[bad] = np.maximum(m[bad] - _RELAX_STEP_MM, floor[bad])
         gn = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-12)
         # over-relaxed (1.5 ×): a node pressed into a corner of the section (the lateral wall
         # and the partition) otherwise oscillates between the two walls for hundreds of passes
-        x[bad] -= (1.5 * excess[bad] + 0.2 * margin_mm)[:, None] * gn[bad]
+        x[bad] -= (1.5 * excess[bad] + 0.2 * m[bad])[:, None] * gn[bad]
         if smooth > 0 and len(x) > 2:
             # smooth the displacement, not the curve: a Laplacian of the positions pulls a
             # spiral inwards pass after pass (300 passes shortened a 28 mm trajectory by 13 %)
@@ -167,12 +250,15 @@ def clear_of_wall(
             lap[1:-1] = 0.5 * (disp[:-2] + disp[2:]) - disp[1:-1]
             x += smooth * lap
     gap = lumen.gap(x)
-    if np.all(gap + r <= tolerance_mm):  # clear of the wall, if not by the full margin
+    # without a floor: clear of the wall, if not by the full margin; with one: by the floor
+    excess = gap + r + (floor if min_margin_mm is not None else 0.0)
+    if np.all(excess <= tolerance_mm):
         logger.info("clear_of_wall: margin %.3f mm not reached everywhere (worst overlap %.4f mm)",
-                    margin_mm, float((gap + r).max()))
+                    float(m.max()), float((gap + r).max()))
         return x
-    excess = gap + r
+    what = "its radius plus the smallest clearance asked" if min_margin_mm is not None else "its radius"
     raise DuctTooNarrowError(
         f"the scala tympani is too narrow for the array: a node stays {float(excess.max()):.4f} mm "
-        "closer to the wall than its radius after repositioning"
+        f"closer to the wall than {what} after repositioning",
+        nodes=tuple(np.flatnonzero(excess > tolerance_mm)),
     )

@@ -16,10 +16,11 @@ from typing import Any, Literal, Mapping
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .._validation import as_points
 from .._version import __version__
 from ..anatomy.generator import Cochlea
 from ..electrode import ElectrodeDesign, ElectrodeMesh, load_design, mesh_electrode
-from ..errors import ConfigError, InsertionError
+from ..errors import ConfigError, DuctTooNarrowError, InsertionError
 from ..geometry.curves import arc_length
 from ..geometry.surface import TriSurface
 from .patient import (
@@ -166,7 +167,10 @@ def patient_trajectory(
         0.01 mm by default (the rod model itself stands 4–20 µm off the wall). For a volume
         mesh, 0.06 mm leaves a film of fluid that tetrahedra can fill: with 0.01 mm the
         thinnest tetrahedra of the mean patient's 15-body mesh reach Q_tet 0.001, with
-        0.06 mm its minimum is 0.106 (but the array then goes less deep).
+        0.06 mm its minimum is 0.106 (but the array then goes less deep). Where a section
+        is too small for the rod and this clearance (near the tip, in a narrow apex), the
+        clearance asked of the nodes there is what the section leaves, down to
+        :data:`MIN_WALL_MARGIN_MM` (:func:`node_wall_margins`); elsewhere it is kept.
 
     Returns
     -------
@@ -186,21 +190,68 @@ def patient_trajectory(
                     len(pts) - keep, len(pts))
         pts, radius, u, local = pts[-keep:], radius[-keep:], u[-keep:], local[-keep:]
     guided = lumen.with_guide(float(radius.max()) + 0.05)
+
+    def cleared(p, r):
+        return _cleared(lumen, guided, p, r, wall_margin_mm)
+
     if inside_mm is None:
-        return clear_of_wall(guided, pts, radius, margin_mm=wall_margin_mm), radius
+        return cleared(pts, radius)
     # Continued apically if shorter than inside_mm. Keeping clear of the wall moves the
     # trajectory off the lateral wall, which shortens it (by up to 2 mm with a 0.06 mm
     # margin): the extension is then made longer by what the first pass lost, once.
     entry_raw = _entry_arc(lumen, pts, arc_length(pts))
     p_ext, r_ext = _extended(lumen, pts, radius, u[0], local[0], float(inside_mm) - entry_raw)
-    cleared = clear_of_wall(guided, p_ext, r_ext, margin_mm=wall_margin_mm)
-    short = float(inside_mm) - _entry_arc(lumen, cleared, arc_length(cleared))
-    if short > 0.05:
+    first, r_first = cleared(p_ext, r_ext)
+    short = float(inside_mm) - _entry_arc(lumen, first, arc_length(first))
+    if short > 0.05 and len(first) == len(p_ext):
         longer, r_longer = _extended(lumen, pts, radius, u[0], local[0],
                                      float(inside_mm) - entry_raw + 1.05 * short)
         if len(longer) > len(p_ext):  # the duct has room for more: clear the longer one
-            return clear_of_wall(guided, longer, r_longer, margin_mm=wall_margin_mm), r_longer
-    return cleared, r_ext
+            return cleared(longer, r_longer)
+    return first, r_first
+
+
+#: Most times :func:`_cleared` drops a jammed tip and clears the rod again.
+_CLEARING_ROUNDS = 4
+
+#: The thinnest fluid film (mm) a node is left with when a larger one is asked: the volume
+#: model's wall (the cochlea's triangles) lies up to 0.025 mm inside the swept lumen that
+#: the rod is cleared of (measured on patients of the shipped model, worst where the duct
+#: turns tightly), so a thinner film lets the array cross the meshed wall.
+FACETED_WALL_MM = 0.03
+
+
+def _cleared(lumen, guided, pts: np.ndarray, radius: np.ndarray,
+             wall_margin_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """The rod ``pts`` (tip first) cleared of the wall, and its radii: ``(k, 3)``, ``(k,)``.
+
+    Each node is asked the clearance its section has room for (:func:`node_wall_margins`),
+    which :func:`clear_of_wall` lowers where it must, to ``min(wall_margin_mm,
+    FACETED_WALL_MM)``. A node that still overlaps the wall is where the array stops: it
+    and every node beyond it (nearer the tip) are dropped, a shallower insertion, and the
+    rest is cleared again.
+
+    Raises
+    ------
+    DuctTooNarrowError
+        If fewer than two nodes would be left, or the rod still jams after
+        :data:`_CLEARING_ROUNDS` rounds.
+    """
+    least = min(float(wall_margin_mm), FACETED_WALL_MM)
+    margins = node_wall_margins(lumen, pts, radius, wall_margin_mm, least)
+    floor = np.full(len(pts), least)
+    rounds = 1
+    while True:
+        try:
+            return clear_of_wall(guided, pts, radius, margin_mm=margins, min_margin_mm=floor), radius
+        except DuctTooNarrowError as exc:
+            keep = len(pts) - 1 - max(exc.nodes)
+            if keep < 2 or rounds == _CLEARING_ROUNDS:
+                raise
+            rounds += 1
+            logger.info("patient_trajectory: the rod jams %d nodes from its tip; the tip's %d nodes dropped",
+                        max(exc.nodes), len(pts) - keep)
+            pts, radius, margins, floor = pts[-keep:], radius[-keep:], margins[-keep:], floor[-keep:]
 
 
 def _extended(lumen, pts: np.ndarray, radius: np.ndarray, u_tip: float, local_tip: np.ndarray,
@@ -216,6 +267,49 @@ def _extended(lumen, pts: np.ndarray, radius: np.ndarray, u_tip: float, local_ti
                                     axial_mm=np.zeros(k))
     return (np.concatenate([from_section_coordinates(lumen, ext_coords), pts]),
             np.concatenate([np.full(k, radius[0]), radius]))
+
+
+#: The smallest clearance (mm) asked between the rod and the wall: the rod model's own
+#: (it stands 4–20 µm off the wall).
+MIN_WALL_MARGIN_MM = 0.01
+#: Play (mm) left in a section beyond the rod's radius and its clearance.
+_PLAY_MM = 0.01
+
+
+def node_wall_margins(lumen, points: np.ndarray, radius_mm: np.ndarray, wall_margin_mm: float,
+                      min_margin_mm: float = MIN_WALL_MARGIN_MM) -> np.ndarray:
+    """The clearance (mm) to ask of each rod node ``(n,)``: ``wall_margin_mm`` where its
+    section has room for it, less where the section is smaller.
+
+    A section of smallest half-extent ``h`` holds a rod of radius ``r`` with a clearance of
+    ``h - r`` all round at best; a node is asked ``min(wall_margin_mm, h - r - play)``
+    (play: 0.01 mm), and never less than ``min_margin_mm``. Asking the full
+    clearance of a node whose section cannot give it pushes that node from wall to wall
+    until :func:`clear_of_wall` gives up, and lowering it for the whole array (as a single
+    margin must) puts the base of the array within 0.01 mm of the wall, where the faceted
+    wall and the array's surface cross.
+
+    Parameters
+    ----------
+    lumen : SweptLumen
+    points : (n, 3) float, mm
+    radius_mm : (n,) float, mm
+    wall_margin_mm : float, mm
+    min_margin_mm : float, mm
+        The least clearance asked (default :data:`MIN_WALL_MARGIN_MM`); at most
+        ``wall_margin_mm``.
+
+    Returns
+    -------
+    (n,) float, mm
+    """
+    base = lumen.without_guide() if lumen.guide_radius_mm is not None else lumen
+    u = np.asarray(base.locate(as_points(points, "points")), dtype=np.float64)
+    n = base.n_sections
+    room = np.interp(np.clip(u, 0.0, n - 1), np.arange(n), _smallest_half_extent(base))
+    left = room - np.asarray(radius_mm, dtype=np.float64) - _PLAY_MM
+    top = max(float(wall_margin_mm), 0.0)
+    return np.clip(left, min(float(min_margin_mm), top), top)
 
 
 def _smallest_half_extent(lumen) -> np.ndarray:
@@ -235,7 +329,7 @@ def _tip_fits(lumen, u: np.ndarray, radius: np.ndarray) -> int:
     """
     n = lumen.n_sections
     room = np.interp(np.clip(u, 0.0, n - 1), np.arange(n), _smallest_half_extent(lumen))
-    ok = room >= radius + 0.02
+    ok = room >= radius + MIN_WALL_MARGIN_MM + _PLAY_MM
     # nodes are tip first: drop the tip's run of nodes that do not fit (a node nearer the
     # base that does not fit is clear_of_wall's to move, or to refuse)
     fits = np.flatnonzero(ok)
