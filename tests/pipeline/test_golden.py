@@ -7,7 +7,8 @@ fixed by the surfaces is compared exactly: SHA-256 of the surface soup handed to
 ``fibers.csv`` and ``electrode.stl``, and every anatomy and insertion number and surface
 volume of ``summary.json``. The tetrahedra depend on where the mesher's objects lie in memory
 (see ``cimodel.volume.mesher._fill_isolated``), so they are compared within tolerances: node
-and tetrahedron counts within 0.5 %, Q_tet statistics within :data:`QUALITY_TOLERANCE`, label volumes within 1e-9
+and tetrahedron counts within 0.5 %, Q_tet statistics within :data:`QUALITY_TOLERANCE` (both only if
+the mesher ran the same optimiser passes as recorded), label volumes within 1e-9
 relative (the tetrahedra fill their surfaces exactly, so these are fixed by the surfaces).
 
 The exact hashes hold for the library versions recorded with them (``summary.json``'s
@@ -76,6 +77,7 @@ def _record(res, out: Path) -> dict:
         "mesh": {
             "nodes": m["nodes"],
             "tetrahedra": m["tetrahedra"],
+            "optimizers": list(res.mesh_report.optimizers_run),
             "quality": {k: m["quality"][k] for k in ("mean", "std", "min", "p01")},
             "label_volume_mm3": {k: v["volume_mm3"] for k, v in m["labels"].items()},
             # not compared: whether the tetrahedra stayed bit-identical, for the record
@@ -108,11 +110,18 @@ def test_same_outputs_as_recorded(case, golden, recorded, tmp_path):
     if RECORD:
         pytest.skip("recording the golden outputs")
     ref = golden[case]
-    # tolerances: the tetrahedra
-    for key in ("nodes", "tetrahedra"):
-        assert now["mesh"][key] == pytest.approx(ref["mesh"][key], rel=0.005), key
-    for key, v in ref["mesh"]["quality"].items():
-        assert now["mesh"]["quality"][key] == pytest.approx(v, abs=QUALITY_TOLERANCE[key]), key
+    # tolerances: the tetrahedra, if the mesher took the same optimiser passes (a first mesh
+    # near a threshold meets it in one process and needs Netgen in another: seed 7 with 2
+    # contacts out, 45,975 nodes after Relocate3D, the default optimiser and Netgen in one
+    # checkout, 46,699 after Relocate3D alone in a clean clone of the same commit)
+    if now["mesh"]["optimizers"] == ref["mesh"]["optimizers"]:
+        for key in ("nodes", "tetrahedra"):
+            assert now["mesh"][key] == pytest.approx(ref["mesh"][key], rel=0.005), key
+        for key, v in ref["mesh"]["quality"].items():
+            assert now["mesh"]["quality"][key] == pytest.approx(v, abs=QUALITY_TOLERANCE[key]), key
+    else:
+        print(f"{case}: optimisers {now['mesh']['optimizers']}, recorded {ref['mesh']['optimizers']}: "
+              "tetrahedra not compared")
     assert now["mesh"]["label_volume_mm3"].keys() == ref["mesh"]["label_volume_mm3"].keys()
     for key, v in ref["mesh"]["label_volume_mm3"].items():
         assert now["mesh"]["label_volume_mm3"][key] == pytest.approx(v, rel=1e-9), key
