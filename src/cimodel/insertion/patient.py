@@ -179,7 +179,7 @@ def clear_of_wall(
     radius_mm: np.ndarray,
     *,
     margin_mm: float | np.ndarray = 0.01,
-    min_margin_mm: float | None = None,
+    min_margin_mm: float | np.ndarray | None = None,
     iterations: int = 300,
     tolerance_mm: float = 0.005,
     smooth: float = 0.05,
@@ -221,7 +221,6 @@ def clear_of_wall(
     m = _per_node(margin_mm, len(x), "margin_mm")
     if min_margin_mm is not None:
         floor = np.minimum(m, _per_node(min_margin_mm, len(x), "min_margin_mm"))
-    excess = None
     stuck = None
     for it in range(iterations):
         gap, grad = lumen.gap_and_gradient(x)

@@ -169,8 +169,9 @@ def patient_trajectory(
         thinnest tetrahedra of the mean patient's 15-body mesh reach Q_tet 0.001, with
         0.06 mm its minimum is 0.106 (but the array then goes less deep). Where a section
         is too small for the rod and this clearance (near the tip, in a narrow apex), the
-        clearance asked of the nodes there is what the section leaves, down to
-        :data:`MIN_WALL_MARGIN_MM` (:func:`node_wall_margins`); elsewhere it is kept.
+        clearance asked of the nodes there is what the section leaves (:func:`node_wall_margins`),
+        down to ``min(wall_margin_mm, FACETED_WALL_MM)``; elsewhere it is kept. A tip that
+        still jams is dropped (:func:`_cleared`).
 
     Returns
     -------
@@ -239,11 +240,10 @@ def _cleared(lumen, guided, pts: np.ndarray, radius: np.ndarray,
     """
     least = min(float(wall_margin_mm), FACETED_WALL_MM)
     margins = node_wall_margins(lumen, pts, radius, wall_margin_mm, least)
-    floor = np.full(len(pts), least)
     rounds = 1
     while True:
         try:
-            return clear_of_wall(guided, pts, radius, margin_mm=margins, min_margin_mm=floor), radius
+            return clear_of_wall(guided, pts, radius, margin_mm=margins, min_margin_mm=least), radius
         except DuctTooNarrowError as exc:
             keep = len(pts) - 1 - max(exc.nodes)
             if keep < 2 or rounds == _CLEARING_ROUNDS:
@@ -251,7 +251,7 @@ def _cleared(lumen, guided, pts: np.ndarray, radius: np.ndarray,
             rounds += 1
             logger.info("patient_trajectory: the rod jams %d nodes from its tip; the tip's %d nodes dropped",
                         max(exc.nodes), len(pts) - keep)
-            pts, radius, margins, floor = pts[-keep:], radius[-keep:], margins[-keep:], floor[-keep:]
+            pts, radius, margins = pts[-keep:], radius[-keep:], margins[-keep:]
 
 
 def _extended(lumen, pts: np.ndarray, radius: np.ndarray, u_tip: float, local_tip: np.ndarray,
@@ -305,9 +305,7 @@ def node_wall_margins(lumen, points: np.ndarray, radius_mm: np.ndarray, wall_mar
     """
     base = lumen.without_guide() if lumen.guide_radius_mm is not None else lumen
     u = np.asarray(base.locate(as_points(points, "points")), dtype=np.float64)
-    n = base.n_sections
-    room = np.interp(np.clip(u, 0.0, n - 1), np.arange(n), _smallest_half_extent(base))
-    left = room - np.asarray(radius_mm, dtype=np.float64) - _PLAY_MM
+    left = _room_at(base, u) - np.asarray(radius_mm, dtype=np.float64) - _PLAY_MM
     top = max(float(wall_margin_mm), 0.0)
     return np.clip(left, min(float(min_margin_mm), top), top)
 
@@ -316,6 +314,12 @@ def _smallest_half_extent(lumen) -> np.ndarray:
     """Each section's smallest half-extent ``(n_sections,)`` mm: the largest rod radius it holds."""
     prof = lumen.profiles
     return 0.5 * (prof.max(axis=1) - prof.min(axis=1)).min(axis=1)
+
+
+def _room_at(lumen, u: np.ndarray) -> np.ndarray:
+    """The smallest half-extent (mm) of the section at each section coordinate ``u`` ``(k,)``."""
+    n = lumen.n_sections
+    return np.interp(np.clip(u, 0.0, n - 1), np.arange(n), _smallest_half_extent(lumen))
 
 
 def _tip_fits(lumen, u: np.ndarray, radius: np.ndarray) -> int:
@@ -327,9 +331,7 @@ def _tip_fits(lumen, u: np.ndarray, radius: np.ndarray) -> int:
     asked for, so that a larger margin makes a tighter fit, not a shallower insertion). At
     least two nodes are kept.
     """
-    n = lumen.n_sections
-    room = np.interp(np.clip(u, 0.0, n - 1), np.arange(n), _smallest_half_extent(lumen))
-    ok = room >= radius + MIN_WALL_MARGIN_MM + _PLAY_MM
+    ok = _room_at(lumen, u) >= radius + MIN_WALL_MARGIN_MM + _PLAY_MM
     # nodes are tip first: drop the tip's run of nodes that do not fit (a node nearer the
     # base that does not fit is clear_of_wall's to move, or to refuse)
     fits = np.flatnonzero(ok)
