@@ -3,9 +3,9 @@
 Four studies (``python benchmarks/vestibule_model.py seams|impedance|patients|patients-cochlea``):
 
 ``seams [N]``
-    N shape-model ears (default 30, seeds 0 …): the fluid body cut at the default
-    ``canal_mm`` and its seams remeshed; the smallest triangle mean ratio against the
-    lumen's own, and the time.
+    N shape-model ears (default 30, seeds 0 …): the cochlea's wall remeshed, the fluid body
+    cut at the default ``canal_mm`` and its seams remeshed, as the pipeline does; the
+    smallest triangle mean ratio against the wall's own, and the time.
 
 ``impedance``
     The mean patient (FLEX28, reference insertion) built with the cochlea alone, then with
@@ -42,29 +42,27 @@ THRESH = {"mean": 0.8, "min": 0.1, "p01": 0.4}
 
 
 def seam_study(n: int = 30) -> list[dict]:
-    from cimodel.anatomy import clip_labyrinth
     from cimodel.geometry.quality import triangle_mean_ratio
+    from cimodel.pipeline import GenerateConfig, _labyrinth_fluid, _wall_for_mesh
     from cimodel.ssm import default_model
-    from cimodel.volume.remesh import remesh_seams
 
     model = default_model()
     rows = []
     for seed in range(n):
         ear = model.sample_inner_ear(seed)
-        lumen = ear.cochlea.lumen
         t = time.perf_counter()
-        fluid = clip_labyrinth(ear.cochlea, model.labyrinth.parts(ear.cochlea, ear.metadata["labyrinth_weights"]), 2.0)
-        out = remesh_seams(fluid, lumen, regions=("basal_cap",), keep=("basal_cap",))
-        rows.append({"seed": seed, "before": float(triangle_mean_ratio(fluid.points, fluid.faces).min()),
-                     "after": float(triangle_mean_ratio(out.points, out.faces).min()),
-                     "lumen": float(triangle_mean_ratio(lumen.points, lumen.faces).min()),
-                     "s": time.perf_counter() - t})
+        wall = _wall_for_mesh(ear.cochlea)  # the pipeline's route: the wall, then the seams
+        t_wall = time.perf_counter() - t
+        fluid, _ = _labyrinth_fluid(ear.cochlea, wall, GenerateConfig(seed=seed, vestibule=True), model)
+        rows.append({"seed": seed, "after": float(triangle_mean_ratio(fluid.points, fluid.faces).min()),
+                     "wall": float(triangle_mean_ratio(wall.points, wall.faces).min()),
+                     "wall_s": t_wall, "s": time.perf_counter() - t})
         print(json.dumps(rows[-1]), flush=True)
-    reached = sum(r["after"] >= r["lumen"] - 1e-9 for r in rows)
-    print(f"{reached} of {n} reached the lumen's own smallest mean ratio "
-          f"({min(r['lumen'] for r in rows):.3f}-{max(r['lumen'] for r in rows):.3f}); before remeshing "
-          f"{min(r['before'] for r in rows):.3f}-{max(r['before'] for r in rows):.3f}; "
-          f"clip + remesh {min(r['s'] for r in rows):.1f}-{max(r['s'] for r in rows):.1f} s an ear")
+    reached = sum(r["after"] >= r["wall"] - 1e-9 for r in rows)
+    print(f"{reached} of {n} reached the remeshed wall's own smallest mean ratio "
+          f"({min(r['wall'] for r in rows):.3f}-{max(r['wall'] for r in rows):.3f}); fluid's smallest "
+          f"{min(r['after'] for r in rows):.3f}-{max(r['after'] for r in rows):.3f}; "
+          f"wall + clip + seams {min(r['s'] for r in rows):.1f}-{max(r['s'] for r in rows):.1f} s an ear")
     return rows
 
 

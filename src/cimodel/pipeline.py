@@ -33,7 +33,6 @@ from .errors import (
     ConfigError,
     DuctTooNarrowError,
     GeometryError,
-    QualityError,
     RoundWindowPlaneError,
 )
 from .export import write, write_materials_json
@@ -50,7 +49,7 @@ from .render.report import write_report, write_report_html
 from .ssm import default_model, default_model_path, load_shape_model
 from .volume.mesher import MeshingOptions, mesh_model
 from .volume.quality import QualityThresholds, quality_report
-from .volume.remesh import remesh_seams
+from .volume.remesh import remesh_surface
 from .volume.surfaces import ElectrodeSurface, ModelSurfaces, SoupOptions
 
 __all__ = ["GenerateConfig", "GenerateResult", "generate", "build_model", "FORMATS", "DEFAULTS_SOURCES"]
@@ -407,19 +406,37 @@ def _insertion(cochlea, config: GenerateConfig, model, model_path):
     return implanted, withdrawn
 
 
-#: Depth changes (mm, outwards) tried in turn when meshing fails in a way a slightly
-#: different array position cures.
-_DEPTH_SHIFTS_MM = (0.0, -0.03, -0.06, -0.09, -0.12)
+#: Depth changes (mm, outwards) tried in turn when the array's cut at the round window
+#: fails in a way a slightly different array position cures (a carrier triangle in the
+#: plane): one cheap retry, before any meshing.
+_DEPTH_SHIFTS_MM = (0.0, -0.03)
+
+#: The optimiser passes the pipeline allows after HXT's own: one, Relocate3D (about 3 s).
+#: On the remeshed wall HXT alone meets the thresholds (``BENCHMARKS.md``); a patient that
+#: the one pass cannot mend fails with a QualityError at once instead of minutes later.
+_OPTIMIZERS = ("Relocate3D",)
 
 
-def _labyrinth_fluid(cochlea, config: GenerateConfig, model) -> tuple[TriSurface | None, dict[str, Any]]:
+def _wall_for_mesh(cochlea) -> TriSurface:
+    """The cochlea's wall remeshed for the volume mesher (:func:`remesh_surface`): the shape
+    model's grid of rings and sections leaves slivers HXT cannot avoid (four vertices of a
+    curved wall nearly coplanar) and holds the mean quality at 0.79-0.80; remeshed within
+    0.005 mm, HXT alone meets the thresholds. The basal cap is kept, in its plane."""
+    return remesh_surface(cochlea.lumen, regions=("basal_cap", "round_window"), keep=("basal_cap",))
+
+
+def _labyrinth_fluid(cochlea, wall: TriSurface, config: GenerateConfig,
+                     model) -> tuple[TriSurface | None, dict[str, Any]]:
     """The fluid body with the vestibule (``config.vestibule``), or None, and its record.
 
     The labyrinth is the shape model's: drawn with the patient's seed (the draw of
     ``ShapeModel.sample_inner_ear``, so the same as ``cimodel ssm sample --seed``), its
     mean otherwise, a fitted patient included (no labyrinth is fitted). The canals are cut
-    ``config.canal_mm`` from either end (:func:`cimodel.anatomy.clip_labyrinth`) and the
-    boolean seams remeshed, the cochlea's own triangles kept (:func:`remesh_seams`).
+    ``config.canal_mm`` from either end (:func:`cimodel.anatomy.clip_labyrinth`), joined to
+    the cochlea's remeshed ``wall``, and the boolean seams remeshed (:func:`remesh_surface`
+    with ``fixed``; the wall's own triangles and the basal cap kept). One remeshing of the
+    whole fluid at the wall's 0.005 mm would not do: the canals' cut discs and the seams are
+    creases, which MMG then fills with slivers (mean ratio 0.000-0.07 on 4 ears).
     """
     if not config.vestibule:
         return None, {"included": False}
@@ -430,17 +447,19 @@ def _labyrinth_fluid(cochlea, config: GenerateConfig, model) -> tuple[TriSurface
         v = np.zeros(model.labyrinth.n_modes)
         source = "the shape model's mean" + (" (no labyrinth is fitted)" if config.from_fit else "")
     parts = model.labyrinth.parts(cochlea, v)
-    clipped = clip_labyrinth(cochlea, parts, float(config.canal_mm))
-    fluid = remesh_seams(clipped, cochlea.lumen, regions=("basal_cap",), keep=("basal_cap",))
+    clipped = clip_labyrinth(dataclasses.replace(cochlea, lumen=wall), parts, float(config.canal_mm))
+    fluid = remesh_surface(clipped, fixed=wall, size=0.25, min_size=0.06, hausdorff=0.03, min_quality=0.3,
+                           regions=("basal_cap",), keep=("basal_cap",))
     return fluid, {"included": True, "canal_mm": float(config.canal_mm), "labyrinth_weights": v.tolist(),
                    "fibres_left_out_oc_fraction": [],
                    "source": source, "synthetic": True,
                    "fluid_volume_mm3": float(fluid.volume), "cochlea_volume_mm3": float(cochlea.lumen.volume)}
 
 
-def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, fluid=None):
-    """Mesh the implanted cochlea (or the fluid body ``fluid`` holding it), moving the array
-    out a little if meshing fails.
+def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, wall: TriSurface):
+    """Mesh the implanted cochlea within ``wall`` (the fluid body's remeshed surface:
+    :func:`_wall_for_mesh`, or :func:`_labyrinth_fluid`'s), moving the array out a little if
+    its cut at the round window fails.
 
     Returns ``(implanted, result, shift, retries)``: the array as meshed (re-inserted if
     moved), the mesher's result, the depth change (mm, 0 or negative) and the record of the
@@ -450,13 +469,13 @@ def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, 
     from the wall, :func:`_insertion`; 0 when the first mesh meets the thresholds).
     """
     es = _electrode_surface(implanted)
-    options = MeshingOptions(soup=SoupOptions(box_margin=config.box_margin_mm), thresholds=QualityThresholds())
+    options = MeshingOptions(soup=SoupOptions(box_margin=config.box_margin_mm), thresholds=QualityThresholds(),
+                             optimizers=_OPTIMIZERS)
     # The array leaves through the basal end of the duct; the mesher lets it through the
     # region named "round_window". The anatomical round window is the scala tympani half of
     # the basal cap; a thick array near the basilar partition can cross the cap just above
     # it, so the whole basal cap is opened for the cut.
-    lumen = cochlea.lumen if fluid is None else fluid
-    lumen_for_mesh = TriSurface(lumen.points, lumen.faces, {"round_window": lumen.regions["basal_cap"]})
+    lumen_for_mesh = TriSurface(wall.points, wall.faces, {"round_window": wall.regions["basal_cap"]})
     depth0 = implanted.measures["depth_mm"]
     failed: list[dict[str, Any]] = []
     for shift in _DEPTH_SHIFTS_MM:
@@ -474,16 +493,13 @@ def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, 
         try:
             result = mesh_model(ModelSurfaces(cochlea=lumen_for_mesh, electrode=es), options)
             break
-        except (RoundWindowPlaneError, QualityError) as exc:
-            # Two failures a slightly different array position cures: a mesh ring in the
-            # round-window plane, and (rarely, about 1 case in 30) a few slivers the
-            # optimisers cannot fix where the cut array meets the cap.
+        except RoundWindowPlaneError as exc:
+            # a carrier triangle in the round-window plane after snapping, found before any
+            # meshing: a slightly different array position cures it
             if shift == _DEPTH_SHIFTS_MM[-1]:
                 raise
-            logger.info("meshing failed (%s); retrying with the array moved", exc)
-            # a quality failure ran every optimiser; a ring in the plane is found before any
-            passes = [m or "default" for m in options.optimizers] if isinstance(exc, QualityError) else []
-            failed.append({"depth_shift_mm": float(shift), "error": type(exc).__name__, "optimizers": passes})
+            logger.info("the array's cut failed (%s); retrying with the array moved", exc)
+            failed.append({"depth_shift_mm": float(shift), "error": type(exc).__name__, "optimizers": []})
     done = list(result.report.optimizers_run)
     retries = {"count": len(failed) + sum(len(f["optimizers"]) for f in failed) + len(done),
                "remeshed_with_the_array_moved": failed, "optimizers": done}
@@ -616,7 +632,8 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
 
     say("volume mesh")
     t = time.perf_counter()
-    fluid, labyrinth = _labyrinth_fluid(cochlea, config, model)
+    wall = _wall_for_mesh(cochlea)
+    fluid, labyrinth = _labyrinth_fluid(cochlea, wall, config, model)
     if fluid is not None and bundle is not None:
         # the duct from the scala vestibuli to the vestibule can cross the most basal fibres
         bundle, left_out = fibres_clear_of(bundle, fluid)
@@ -624,7 +641,8 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
         if bundle.count == 0:  # a labyrinth across every fibre's central end: no fibres
             logger.warning("fibres: all %d cross the labyrinth's fluid; the model has none", len(left_out))
             bundle = None
-    implanted, result, shift, retries = _volume_mesh(cochlea, implanted, config, model, model_path, fluid)
+    implanted, result, shift, retries = _volume_mesh(cochlea, implanted, config, model, model_path,
+                                                     wall if fluid is None else fluid)
     retries = {**retries, "count": retries["count"] + int(withdrawn > 0),
                "array_withdrawn_from_the_wall_mm": withdrawn}
     mesh, report = result.mesh, result.report
@@ -701,13 +719,14 @@ def generate(config: GenerateConfig, out: str | os.PathLike, *, pictures: bool =
 
 
 #: Per-unit costs of :func:`generate` (``cimodel generate`` of the mean patient, 2-core AMD EPYC,
-#: 24 GiB, 2026-12-24): 18.0 s and 442 MB peak with no fibres and one format, 40.0 s and 481 MB
-#: with 3,000 fibres of 50 nodes (7.4 ms and about 14 kB per fibre, 0.15 ms per node); about 8 s
-#: for the pictures, 40 s for the vestibule's fluid body; 7 MB per mesh format and about 100
-#: bytes per fibre node on disk. The meshing child's own peak is part of the base.
-_GENERATE_BASE_S, _GENERATE_BASE_MB = 18.0, 700.0
+#: 24 GiB, 2026-12-25, the wall remeshed and meshed in one pass): 9.7 s and 467 MB peak with no
+#: fibres and one format, 28.7 s and 504 MB with 3,000 fibres of 50 nodes (6.3 ms and about
+#: 12 kB per fibre, 0.13 ms per node); about 1.2 s for the pictures, 1.7 s for the vestibule's
+#: fluid body (up to 5 s on other ears: its seams); 7 MB per mesh format and about 100 bytes
+#: per fibre node on disk. The meshing child's own peak is part of the base.
+_GENERATE_BASE_S, _GENERATE_BASE_MB = 10.0, 700.0
 _PER_NODE_S, _PER_NODE_MB = 1.5e-4, 3e-4
-_PICTURES_S, _VESTIBULE_S, _FORMAT_DISK_MB, _NODE_DISK_MB = 8.0, 40.0, 7.0, 1e-4
+_PICTURES_S, _VESTIBULE_S, _FORMAT_DISK_MB, _NODE_DISK_MB = 2.0, 5.0, 7.0, 1e-4
 
 
 def estimate(config: GenerateConfig, *, pictures: bool = True) -> Estimate:

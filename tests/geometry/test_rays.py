@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cimodel.errors import ConfigError
-from cimodel.geometry.rays import cast_ray, cast_rays
+from cimodel.geometry.rays import cast_ray, cast_rays, wall_thickness
 
 
 def _box(half: float = 1.0):
@@ -76,3 +76,28 @@ def test_bad_input_is_refused():
         cast_ray(v, f, [0, 0, 0], [0, 0, 0])
     with pytest.raises(ConfigError, match="t_max"):
         cast_ray(v, f, [0, 0, 0], [1, 0, 0], t_max=-1.0)
+
+
+def test_wall_thickness_of_a_spherical_shell_is_its_gap():
+    """Analytic oracle: two concentric spheres (R = 1 and 0.95 mm, the inner one turned
+    inwards, as the two walls of a shell of bone) are 0.05 mm apart at every vertex, less
+    the polygons' sag; a single sphere of radius 1 mm has no body thinner than 0.2 mm."""
+    from scipy.spatial.transform import Rotation
+
+    from cimodel.geometry.surface import TriSurface
+
+    pts, faces = _sphere(40)
+    # the inner sphere turned a little, so that no ray runs exactly through its vertices
+    inner = Rotation.from_rotvec([0.011, 0.007, 0.013]).apply(0.95 * pts)
+    shell_pts = np.vstack([pts, inner])
+    shell_faces = np.vstack([faces, faces[:, ::-1] + len(pts)])
+    shell = TriSurface(shell_pts, shell_faces)
+    t = wall_thickness(shell.points, shell.faces, shell.vertex_normals, max_mm=0.2)
+    assert np.all(np.isfinite(t))
+    sag = 1.0 - np.cos(np.pi / 40)  # the outer sphere's chords reach in by at most this
+    np.testing.assert_allclose(t, 0.05, atol=sag)
+    assert np.median(np.abs(t - 0.05)) < 1e-3
+    one = TriSurface(pts, faces)
+    assert np.all(np.isinf(wall_thickness(one.points, one.faces, one.vertex_normals, max_mm=0.2)))
+    with pytest.raises(ConfigError, match="max_mm: expected a positive number"):
+        wall_thickness(one.points, one.faces, one.vertex_normals, max_mm=0.0)

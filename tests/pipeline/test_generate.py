@@ -349,9 +349,10 @@ def test_typed_errors_survive_the_trip_from_a_worker_process():
     assert type(back) is IntersectionError and back.kinds == {"a x b": 2} and str(back) == "x"
 
 
-def test_every_retry_is_recorded(monkeypatch):
-    """A quality failure (every optimiser ran), a ring in the round-window plane (none ran),
-    then a mesh after one extra pass: 2 meshings again, 3 + 0 + 1 optimiser passes."""
+def test_every_retry_is_recorded_and_a_quality_failure_is_not_retried(monkeypatch):
+    """A ring in the round-window plane (found before meshing), then a mesh after its one
+    optimiser pass: 1 array moved + 1 pass. A quality failure after the one pass is raised
+    at once: no meshing again, no ladder."""
     from types import SimpleNamespace
 
     import cimodel.pipeline as pl
@@ -359,10 +360,10 @@ def test_every_retry_is_recorded(monkeypatch):
     from cimodel.insertion.pipeline import insert_array
     from cimodel.ssm import default_model, default_model_path
 
-    outcomes = [QualityError("slivers"), RoundWindowPlaneError("ring"),
-                SimpleNamespace(report=SimpleNamespace(optimizers_run=("Relocate3D",)))]
+    calls = []
 
     def fake_mesh_model(surfaces, options):
+        calls.append(options.optimizers)
         out = outcomes.pop(0)
         if isinstance(out, Exception):
             raise out
@@ -375,16 +376,24 @@ def test_every_retry_is_recorded(monkeypatch):
     path = default_model_path()  # the shipped reference insertion, not simulated again
     implanted = insert_array(cochlea, config.electrode, model=model, model_path=path,
                              wall_margin_mm=config.wall_margin_mm)
-    moved, _, shift, retries = pl._volume_mesh(cochlea, implanted, config, model, path)
-    assert shift == pl._DEPTH_SHIFTS_MM[2]
+    wall = pl._wall_for_mesh(cochlea)
+    outcomes = [RoundWindowPlaneError("ring"), SimpleNamespace(report=SimpleNamespace(optimizers_run=("Relocate3D",)))]
+    moved, _, shift, retries = pl._volume_mesh(cochlea, implanted, config, model, path, wall)
+    assert shift == pl._DEPTH_SHIFTS_MM[1] == -0.03
     np.testing.assert_allclose(moved.measures["depth_mm"], implanted.measures["depth_mm"] + shift, atol=1e-6)
-    n_opt = len(pl.MeshingOptions().optimizers)
+    assert calls == [("Relocate3D",)] * 2
     assert retries == {
-        "count": 2 + n_opt + 1,
-        "remeshed_with_the_array_moved": [
-            {"depth_shift_mm": 0.0, "error": "QualityError", "optimizers": ["Relocate3D", "default", "Netgen"]},
-            {"depth_shift_mm": pl._DEPTH_SHIFTS_MM[1], "error": "RoundWindowPlaneError", "optimizers": []}],
+        "count": 2,
+        "remeshed_with_the_array_moved": [{"depth_shift_mm": 0.0, "error": "RoundWindowPlaneError", "optimizers": []}],
         "optimizers": ["Relocate3D"]}
+    outcomes, calls[:] = [QualityError("slivers"), None], []
+    with pytest.raises(QualityError, match="slivers"):
+        pl._volume_mesh(cochlea, implanted, config, model, path, wall)
+    assert len(calls) == 1
+    # the cut still fails after the one shift: raised
+    outcomes = [RoundWindowPlaneError("ring"), RoundWindowPlaneError("ring again")]
+    with pytest.raises(RoundWindowPlaneError, match="ring again"):
+        pl._volume_mesh(cochlea, implanted, config, model, path, wall)
 
 
 def test_an_array_that_crosses_the_wall_is_withdrawn_past_the_crossing():

@@ -1,7 +1,10 @@
 """Golden outputs of four patients: a refactor must give the same models.
 
 Recorded on the code before the geometry consolidation (``golden_outputs.json`` beside this
-file, written by ``CIMODEL_RECORD_GOLDEN=1 pytest tests/pipeline/test_golden.py``). What is
+file, written by ``CIMODEL_RECORD_GOLDEN=1 pytest tests/pipeline/test_golden.py``), and again
+whenever a change of the model itself is meant to change them (last: the cochlea's wall
+remeshed for the mesher, which changes every soup; all four now mesh without an optimiser
+pass). What is
 fixed by the surfaces is compared exactly: SHA-256 of the surface soup handed to the mesher
 (points, triangles, the bodies on either side of each triangle and their labels), of
 ``fibers.csv`` and ``electrode.stl``, and every anatomy and insertion number and surface

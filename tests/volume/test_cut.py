@@ -12,6 +12,7 @@ from cimodel.volume.cut import (
     _plane_crossings,
     _PlaneFrame,
     _triangulate_polygons,
+    _vertices_to_snap,
     cut_electrode,
     round_window_plane,
 )
@@ -69,6 +70,28 @@ def test_clipping_shares_the_new_vertex_of_a_crossed_edge():
     np.testing.assert_allclose(all_pts[shared], [0.75, 0.5, 0.0])  # midpoint of 1-2
     np.testing.assert_allclose(all_pts[len(pts) :, 2], 0.0, atol=1e-15)
     assert all(2 not in p for p in polys)
+
+
+def test_snapping_never_lays_a_triangle_in_the_plane_nor_collapses_an_edge():
+    """A small triangle across z = 0 with every corner within the global snapping distance
+    (0.032 mm, from a larger median crossing edge) keeps its corners (each is nearer than
+    0.3 of its shortest edge: no edge shrinks below 0.4 of its length); a large triangle's
+    corner within 0.032 mm moves; of a large triangle parallel to the plane, the farthest
+    corner stays."""
+    pts = np.array([
+        [0.0, 0.0, -0.03], [0.05, 0.0, 0.026], [0.02, 0.05, -0.03],  # small, across the plane
+        [1.0, 0.0, -0.02], [1.3, 0.0, 0.2], [1.0, 0.3, -0.3],        # large, one corner near
+        [3.0, 0.0, 0.01], [4.0, 0.0, 0.012], [3.0, 1.0, 0.011],      # large, parallel, near
+    ])
+    faces = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8]])
+    edges = np.unique(np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+    d = pts[:, 2]
+    near = np.ones(len(pts), dtype=bool)
+    snap = _vertices_to_snap(pts, faces, edges, near, d, 0.032, 0.3)
+    np.testing.assert_array_equal(snap, [False, False, False, True, False, False, True, False, True])
+    assert not snap[faces].all(axis=1).any()
+    # outside the neighbourhood nothing moves
+    assert not _vertices_to_snap(pts, faces, edges, np.zeros(len(pts), dtype=bool), d, 0.032, 0.3).any()
 
 
 def test_quadrilaterals_are_split_along_the_better_diagonal():

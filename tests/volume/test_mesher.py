@@ -369,41 +369,6 @@ def test_find_intersections_synthetic_surfaces_are_clean(full_case):
 
 
 # --------------------------------------------------------------------------------------
-# surface remeshing
-# --------------------------------------------------------------------------------------
-def _uv_sphere(n_lon: int = 48, n_lat: int = 8) -> tuple[np.ndarray, np.ndarray]:
-    th = np.linspace(0, np.pi, n_lat + 1)[1:-1]
-    ph = np.linspace(0, 2 * np.pi, n_lon, endpoint=False)
-    pts = [[0.0, 0.0, 1.0]]
-    pts += [[np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)] for t in th for p in ph]
-    pts.append([0.0, 0.0, -1.0])
-    f = [[0, 1 + j, 1 + (j + 1) % n_lon] for j in range(n_lon)]
-    for i in range(n_lat - 2):
-        for j in range(n_lon):
-            a, b = 1 + i * n_lon + j, 1 + i * n_lon + (j + 1) % n_lon
-            f += [[a, a + n_lon, b + n_lon], [a, b + n_lon, b]]
-    last, base = len(pts) - 1, 1 + (n_lat - 2) * n_lon
-    f += [[last, base + (j + 1) % n_lon, base + j] for j in range(n_lon)]
-    return np.asarray(pts), np.asarray(f)
-
-
-def test_remesh_surface_improves_a_poor_surface():
-    pts, faces = _uv_sphere()  # fans of needles at the poles
-    cap = np.flatnonzero(pts[faces].mean(axis=1)[:, 2] > 0.6)
-    surf = TriSurface(pts, faces, {"round_window": cap})
-    assert triangle_mean_ratio(pts, faces).min() < 0.25
-    out = remesh_surface(surf, 0.1)
-    counts = out.edges_unique_counts
-    assert np.all(counts == 2)
-    assert out.volume == pytest.approx(surf.volume, rel=0.01)
-    assert triangle_mean_ratio(out.points, out.faces).min() > 0.4
-    cap_area = TriSurface(pts, faces[cap]).area
-    new_cap = TriSurface(out.points, out.faces[out.regions["round_window"]])
-    assert new_cap.area == pytest.approx(cap_area, rel=0.02)
-    assert remesh_surface(surf, 0.1, keep_if_quality=0.2) is surf
-
-
-# --------------------------------------------------------------------------------------
 # validation
 # --------------------------------------------------------------------------------------
 def test_electrode_surface_validation():
@@ -439,13 +404,13 @@ def test_options_validation():
         mesh_soup("not a soup")
 
 
-def test_foreign_gmsh_state_is_not_destroyed():
+def test_foreign_gmsh_state_is_not_destroyed(full_result):
     import gmsh
 
     gmsh.initialize(interruptible=False)
     try:
         with pytest.raises(MeshingError, match="already initialised"):
-            remesh_surface(TriSurface(*_uv_sphere()), 0.2)
+            mesh_soup(full_result.soup, MeshingOptions(thresholds=FAST.thresholds, isolate=False))
         assert gmsh.isInitialized()
     finally:
         gmsh.finalize()
@@ -466,18 +431,17 @@ def test_default_measure_meets_thresholds_after_optimisation(full_case):
         assert result.mesh.label_volume(lab) == pytest.approx(enclosed[lab], rel=0.01)
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    raises=MeshingError,
-    reason="known limitation: remesh_surface leaves a few poor triangles (q ~0.26, a 0.05 mm "
-    "edge) where re-parametrisation patches meet; the tetrahedra there get min Q ~0.03",
-)
-def test_remeshed_cochlea_meshes(full_case):
-    co = remesh_surface(full_case.surfaces.cochlea, 0.12)
+def test_remeshed_cochlea_meets_the_thresholds_in_one_pass(full_case, full_result):
+    """The wall remeshed as the pipeline does (MMG, the round window kept): HXT alone
+    meets every threshold, with the same labels and volumes within the tolerance."""
+    co = remesh_surface(full_case.surfaces.cochlea, regions=("round_window",), keep=("round_window",))
     result = mesh_model(ModelSurfaces(co, full_case.surfaces.electrode), FAST)
     assert sorted(set(result.mesh.labels.tolist())) == list(range(1, 16))
+    assert result.report.optimizers_run == ()
     assert result.report.quality.meets(QualityThresholds())
+    assert result.report.quality.min > 0.2
+    for lab in range(1, 16):
+        assert result.mesh.label_volume(lab) == pytest.approx(full_result.mesh.label_volume(lab), rel=0.01)
 
 
 def test_soup_is_on_a_fine_grid_and_blind_to_last_bit_differences(full_case):

@@ -1369,7 +1369,7 @@ def clip_labyrinth(cochlea: Cochlea, parts: LabyrinthParts, canal_mm: float | No
     ``canal_mm``, the middle dropped, and each cut closed by a flat disc
     (``canal_cap``: fluid | bone in the model). A disc may meet another part (a canal that
     runs along the vestibule's wall); the union then has one more seam, which
-    :func:`cimodel.volume.remesh.remesh_seams` mends like the others.
+    :func:`cimodel.volume.remesh.remesh_surface` mends like the others.
 
     Why this cut and not the paper's sphere (section 2.4, which cuts the array, not the
     labyrinth): a sphere meets a curved canal at a grazing angle wherever it is nearly

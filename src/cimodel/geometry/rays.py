@@ -12,11 +12,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .._validation import as_faces, as_points, read_only
 from ..errors import ConfigError
 
-__all__ = ["RayHits", "cast_ray", "cast_rays"]
+__all__ = ["RayHits", "cast_ray", "cast_rays", "wall_thickness"]
 
 #: Relative size below which a ray counts as parallel to a triangle's plane.
 _PARALLEL = 1e-12
@@ -159,3 +160,61 @@ def cast_rays(points: np.ndarray, faces: np.ndarray, origins: np.ndarray, direct
     tri, lo, hi = _prepare(points, faces)
     return [_cast(tri, lo, hi, o[i], _unit(d[i], "directions"), float(limit[i]))
             for i in range(len(o))]
+
+
+#: Cosine of the angle between two vertex normals above which they count as facing apart
+#: (only vertices with such a neighbour within ``max_mm`` cast rays in :func:`wall_thickness`).
+_FACING = -0.3
+#: Hits nearer than this (mm) to a ray's origin are the origin's own triangles.
+_SELF_MM = 1e-4
+
+
+def wall_thickness(points: np.ndarray, faces: np.ndarray, normals: np.ndarray, *,
+                   max_mm: float = 0.2) -> np.ndarray:
+    """The thickness of the bodies on either side of a surface, at each vertex.
+
+    The distance from each vertex along its normal, forwards and backwards, to the next
+    crossing of the surface (the nearer of the two), or ``inf`` beyond ``max_mm``: a thin
+    septum of bone between two turns of a lumen on the outside, a narrow duct on the
+    inside. Only vertices with another vertex within ``max_mm`` whose normal faces the
+    other way cast rays (a few hundred of a cochlea's ten thousand), each against the
+    triangles within its reach.
+
+    Parameters
+    ----------
+    points : (n, 3) float, mm
+    faces : (m, 3) int
+    normals : (n, 3) float
+        Unit vertex normals.
+    max_mm : float, mm
+        Farthest thickness measured (default 0.2).
+
+    Returns
+    -------
+    (n,) float64, mm
+    """
+    pts = as_points(points, "points")
+    fcs = as_faces(faces, "faces", n_points=len(pts))
+    nrm = as_points(normals, "normals", n=len(pts))
+    reach = float(max_mm)
+    if not (math.isfinite(reach) and reach > 0):
+        raise ConfigError(f"max_mm: expected a positive number of mm, got {max_mm!r}")
+    out = np.full(len(pts), np.inf)
+    pairs = cKDTree(pts).query_pairs(reach, output_type="ndarray")
+    if not len(pairs):
+        return out
+    facing = np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]]) < _FACING
+    cand = np.unique(pairs[facing])
+    tri = pts[fcs]
+    centre = tri.mean(axis=1)
+    radius = float(np.linalg.norm(tri - centre[:, None], axis=2).max()) if len(fcs) else 0.0
+    near = cKDTree(centre).query_ball_point(pts[cand], reach + radius)
+    for k, idx in zip(cand, near):
+        sub = tri[np.asarray(idx, dtype=np.int64)]
+        for sign in (1.0, -1.0):
+            d = sign * nrm[k]
+            t, _ = _hits(sub, pts[k], d)
+            t = t[np.isfinite(t) & (t > _SELF_MM) & (t <= reach)]
+            if t.size:
+                out[k] = min(out[k], float(t.min()))
+    return out

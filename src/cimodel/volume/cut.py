@@ -205,6 +205,50 @@ def _exit_neighbourhood(
     return near, snap
 
 
+def _vertices_to_snap(pts: np.ndarray, faces: np.ndarray, edges: np.ndarray, near: np.ndarray,
+                      d: np.ndarray, snap: float, fraction: float) -> np.ndarray:
+    """The vertices of the exit neighbourhood moved onto the plane.
+
+    Those nearer to it than ``snap`` and than ``fraction`` times their shortest edge, so
+    that no edge shrinks below ``1 - 2 * fraction`` of its length (``snap`` comes from the
+    median crossing edge; where the carrier's triangles near the plane are smaller, a
+    triangle across the plane had all three corners within it and lay in the plane after
+    snapping: 1 patient in 50, and a depth shift of 0.03 mm moved it to the next
+    triangle). Of a triangle that would still lie in the plane, the farthest corner stays.
+
+    Parameters
+    ----------
+    pts : (n, 3) float, mm
+    faces : (m, 3) int
+    edges : (e, 2) int
+        Unique edges of the array surface.
+    near : (n,) bool
+        Vertices of the exit neighbourhood.
+    d : (n,) float, mm
+        Signed distance of every vertex from the plane.
+    snap : float, mm
+    fraction : float
+        ``snap_fraction``.
+
+    Returns
+    -------
+    (n,) bool
+    """
+    length = np.linalg.norm(pts[edges[:, 0]] - pts[edges[:, 1]], axis=1)
+    shortest = np.full(len(pts), np.inf)
+    np.minimum.at(shortest, edges[:, 0], length)
+    np.minimum.at(shortest, edges[:, 1], length)
+    to_snap = near & (np.abs(d) < np.minimum(snap, fraction * shortest))
+    for _ in range(len(faces)):
+        flat = faces[to_snap[faces].all(axis=1)]
+        far = flat[np.arange(len(flat)), np.argmax(np.abs(d[flat]), axis=1)]
+        far = far[d[far] != 0]  # a triangle exactly in the plane is refused by _classify_faces
+        if not len(far):
+            break
+        to_snap[far] = False
+    return to_snap
+
+
 def _merge_close_contacts(
     faces: np.ndarray,
     bodies: np.ndarray,
@@ -472,7 +516,7 @@ def cut_electrode(
         )
     near, snap = _exit_neighbourhood(pts, edges, d, e_cross, in_ring, opt)
     # snap near-plane vertices of the neighbourhood onto the plane
-    to_snap = near & (np.abs(d) < snap)
+    to_snap = _vertices_to_snap(pts, faces, edges, near, d, snap, opt.snap_fraction)
     pts[to_snap] -= d[to_snap, None] * rw.normal
     d[to_snap] = 0.0
     # contacts in the neighbourhood and closer than the clearance are merged into silicone

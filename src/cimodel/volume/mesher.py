@@ -18,6 +18,8 @@ the size grows towards ``bone_size`` (HXT grading, optionally a size field).
 Quality is checked against :class:`QualityThresholds`; if it is not met, the optimisers of
 ``MeshingOptions.optimizers`` run in turn (gmsh ``Relocate3D``, the default tetrahedral
 optimiser, ``Netgen``) until it is, or :class:`~cimodel.errors.MeshingError` is raised.
+The pipeline remeshes the cochlea's wall first (:func:`~cimodel.volume.remesh.remesh_surface`),
+on which HXT alone meets the thresholds, and allows one pass (``Relocate3D``).
 The quality measure is the one the thresholds name: by default the edge-based shape measure
 :math:`6\\sqrt{2}\\,V / l_\\text{rms}^3` (1 for the regular tetrahedron, 0 when degenerate,
 :func:`~cimodel.geometry.quality.tet_volume_length_ratio`), or eq. 6.

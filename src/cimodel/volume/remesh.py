@@ -1,12 +1,25 @@
-"""Surface remeshing before the volume mesh, keeping named regions.
+"""Surface remeshing before the volume mesh (MMG's surface remesher, ``mmgpy``), keeping
+named regions.
 
-- :func:`remesh_seams` (MMG's surface remesher, ``mmgpy``): remeshes a surface everywhere
-  except on the triangles it shares with a fixed surface. The pipeline calls it on the
-  labyrinth, whose boolean seams leave slivers, keeping the cochlea's own triangles.
-- :func:`remesh_surface` (gmsh): isotropic remeshing of a whole surface. Not called by the
-  pipeline: on the labyrinth it left 201 triangles of mean ratio below 0.3 and a minimum of
-  0.000 at its re-parametrisation patch borders (``BENCHMARKS.md``); kept for surfaces from
-  elsewhere (segmentations, scans).
+The volume mesher keeps every surface triangle (they are faces of the tetrahedra), so the
+surfaces it gets decide whether it can fill them well the first time. The shape model's
+lumen is a structured grid of rings and sections (triangle mean ratio down to 0.12, mean
+0.73; edges 0.01-0.36 mm): where four of its vertices on a curved wall are nearly coplanar,
+HXT fills the space between them with a flat tetrahedron that no optimiser can mend (all
+four vertices are fixed on the surface), and the tetrahedra next to its poor triangles hold
+the mean quality at 0.79-0.80. The pipeline remeshes it with :func:`remesh_surface`: near-
+equilateral triangles within 0.005 mm of it, smaller where it is curved (the Hausdorff
+bound) and where the bone or fluid beside it is thin (a size field from
+:func:`~cimodel.geometry.rays.wall_thickness`), the basal cap kept. With the vestibule, the
+labyrinth's parts are joined to that wall and only the boolean seams are remeshed
+(``fixed``), at 0.03 mm: at 0.005 mm MMG fills the seams' and the canal cuts' creases with
+slivers (mean ratio 0.000-0.07 on 4 ears). Measured in ``BENCHMARKS.md`` ("First-time-right
+meshing, second part").
+
+MMG was chosen over gmsh's own remeshing (``classifySurfaces`` + ``createGeometry`` and a
+2D mesh of each re-parametrised patch), which left 201 triangles of mean ratio below 0.3
+and a minimum of 0.000 at its patch borders on the labyrinth, and a synthetic cochlea's
+tetrahedra at Q_tet 0.03; gmsh's remeshing is gone from the package.
 """
 
 from __future__ import annotations
@@ -17,83 +30,142 @@ from typing import Sequence
 
 import mmgpy
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .._validation import check_positive, check_range
 from ..errors import ConfigError, MeshingError
-from ..geometry.gmsh_session import gmsh_session
 from ..geometry.quality import triangle_mean_ratio
+from ..geometry.rays import wall_thickness
 from ..geometry.surface import TriSurface, unique_edges
+from .soup import on_grid
 
-__all__ = ["remesh_seams", "remesh_surface"]
+__all__ = ["remesh_surface"]
 
 logger = logging.getLogger(__name__)
 
 
-# --------------------------------------------------------------------------------------
-# seam remeshing (MMG)
-# --------------------------------------------------------------------------------------
-#: Factors on ``hausdorff`` tried in turn while the result stays below its target quality
-#: (the best result is kept).
+def _check_names(names, surface: TriSurface, what: str) -> list[str]:
+    if isinstance(names, str) or not all(isinstance(r, str) for r in names):
+        raise ConfigError(f"{what}: expected a sequence of region names, got {names!r}")
+    missing = sorted(set(names) - set(surface.regions))
+    if missing:
+        raise ConfigError(f"{what}: expected names of the surface's regions {sorted(surface.regions)}, "
+                          f"got unknown {missing}")
+    return sorted(set(names))
+
+
+#: Smallest edge (mm) the thickness sizing asks for: a septum thinner than a third of it
+#: gets triangles of this size still.
+_THIN_FLOOR_MM = 0.004
+
+#: Factors on ``hausdorff`` tried in turn while the result stays below ``min_quality`` (the
+#: best result is kept).
 HAUSDORFF_FACTORS = (1.0, 0.5, 2.0)
 
 
-def remesh_seams(
+def _fixed_triangles(surface: TriSurface, fixed: TriSurface, rings: int) -> np.ndarray:
+    """Whether each triangle of ``surface`` is one of ``fixed`` (the same three points, to
+    1e-9 mm) at least ``rings`` rings of triangles away from any that is not."""
+    pts, fcs = surface.points, surface.faces
+    key = np.round(np.concatenate([pts, fixed.points]), 9)
+    _, point_id = np.unique(key, axis=0, return_inverse=True)
+    point_id = point_id.ravel()
+    own, other = np.sort(point_id[:len(pts)][fcs], axis=1), np.sort(point_id[len(pts):][fixed.faces], axis=1)
+    dtype = np.dtype([("a", np.int64), ("b", np.int64), ("c", np.int64)])
+    same = np.isin(own.view(dtype).ravel(), other.view(dtype).ravel())
+    free = np.zeros(len(pts), dtype=bool)
+    free[fcs[~same].ravel()] = True
+    for _ in range(int(rings)):
+        free[fcs[free[fcs].any(axis=1)].ravel()] = True
+    return ~free[fcs].any(axis=1)
+
+
+def _mmg(pts, fcs, ref, required, h_min, h, hausd, grad, sizes):
+    mesh = mmgpy.MmgMeshS(pts.astype(np.float64), fcs.astype(np.int32))
+    mesh.set_triangles(fcs.astype(np.int32), (ref + 1).astype(np.int64))
+    if required.any():
+        mesh.set_required_triangles(np.flatnonzero(required).astype(np.int32))
+    if sizes is not None:
+        mesh.set_field("metric", sizes.reshape(-1, 1))
+        h_min = max(_THIN_FLOOR_MM, min(h_min, float(sizes.min())))
+    try:
+        stats = mesh.remesh(hmin=h_min, hmax=h, hausd=hausd, hgrad=grad, angle=0, verbose=-1)
+    except Exception as exc:  # mmgpy raises RuntimeError on a failed remesh
+        raise MeshingError(f"remesh_surface: MMG failed: {exc}") from exc
+    if stats.get("return_code", 0) != 0:
+        raise MeshingError(f"remesh_surface: MMG returned {stats.get('return_code')}")
+    new_fcs, new_ref = mesh.get_triangles_with_refs()
+    return (np.asarray(mesh.get_vertices(), dtype=np.float64), np.asarray(new_fcs, dtype=np.int64),
+            np.asarray(new_ref, dtype=np.int64) - 1)
+
+
+def remesh_surface(
     surface: TriSurface,
-    fixed: TriSurface,
     *,
-    size: float = 0.25,
-    min_size: float = 0.06,
-    hausdorff: float = 0.03,
-    rings: int = 2,
-    min_quality: float = 0.3,
-    regions: Sequence[str] | None = None,
+    size: float = 0.2,
+    min_size: float = 0.02,
+    hausdorff: float = 0.005,
+    gradation: float = 1.3,
     keep: Sequence[str] = (),
+    fixed: TriSurface | None = None,
+    rings: int = 2,
+    regions: Sequence[str] | None = None,
+    min_quality: float | None = None,
+    per_thickness: float | None = 3.0,
 ) -> TriSurface:
-    """Remesh a closed surface except where it keeps the triangles of ``fixed``.
+    """Remesh a closed surface isotropically with MMG, but for the triangles it keeps.
 
-    A boolean union of meshed parts (the labyrinth: cochlea, vestibule, canals) leaves
-    slivers along its intersection curves, and the mesher keeps every surface triangle, so
-    the seams must be remeshed before the volume mesh. MMG's surface remesher (MMGS 5.8
-    through ``mmgpy``) remeshes everything but the *required* triangles: those of
-    ``surface`` that are triangles of ``fixed`` too (same three points), at least ``rings``
-    rings of triangles away from any other. The cochlea's own triangles, sized for the
-    array, stay exactly as they are, so the array still cuts the same round-window cap.
+    MMG's surface remesher (MMGS 5.8 through ``mmgpy``) splits, collapses, swaps and moves
+    edges until every edge is between ``min_size`` and ``size`` long and the surface lies
+    within ``hausdorff`` of a smooth surface through the old one, the size changing by at
+    most ``gradation`` from one edge to the next. Kept triangles are MMG's *required* ones,
+    left exactly as they are with their borders: those of the regions named in ``keep``
+    (the basal cap, which must stay in its plane for the round-window cut), and those
+    ``surface`` shares with ``fixed`` at least ``rings`` rings away from any other (a
+    boolean union's seams are remeshed, the parts' own triangles kept). Ridge detection is
+    off: the cochlea and the labyrinth have no sharp creases, and a crease MMG keeps as a
+    ridge keeps its sliver edges wherever its angle crosses the detection angle (on 10
+    shape-model labyrinths with ridges detected at 50-80 degrees, 4 reached the cochlea's
+    own smallest triangle quality; without, 29 of 30 did at once): creases are rounded
+    within about ``hausdorff`` instead.
 
-    Ridge detection is off: the seams are creases, and a crease MMG keeps as a ridge keeps
-    its sliver edges wherever the crease's angle crosses the detection angle (on 10 shape
-    model ears, with ridges detected at 50-80 degrees, 4 reached the cochlea's own smallest
-    triangle quality; without ridges and ``hausdorff`` 0.03 mm, 29 of 30 did at once and the
-    30th with the retry of :data:`HAUSDORFF_FACTORS`). The creases are rounded within about
-    ``hausdorff`` instead; the real labyrinth has no sharp creases.
+    Where the body on either side is thin (:func:`~cimodel.geometry.rays.wall_thickness`:
+    a septum of bone where two turns of a lumen nearly touch, 7 µm in one shape-model
+    draw of 50), every edge is at most ``per_thickness`` times the thickness (down to
+    4 µm): HXT fills a septum thinner than its triangles with flat tetrahedra whose four
+    vertices lie on the two walls, and no optimiser can move those.
+
+    The input is rounded to the soup's 2^-30 mm grid first (:func:`~cimodel.volume.soup.on_grid`),
+    so the same surface built in two processes gives the same remeshed surface bit for bit.
 
     Parameters
     ----------
     surface : TriSurface
         Closed, oriented surface.
-    fixed : TriSurface
-        The surface whose triangles are kept where ``surface`` still has them.
     size, min_size : float, mm
-        Largest and smallest edge length of the remeshed part (defaults 0.25 and 0.06 mm:
-        the lumen's own edges are 0.06–0.2 mm).
+        Largest and smallest edge length (defaults 0.2 and 0.02 mm).
     hausdorff : float, mm
-        Largest distance of the new surface from the old (MMG's ``hausd``; default 0.03).
-    rings : int
-        Rings of triangles next to a changed one that are remeshed too (default 2).
-    min_quality : float
-        The smallest mean ratio accepted at once (or the kept triangles' own smallest, if
-        lower); below it the next of :data:`HAUSDORFF_FACTORS` is tried, and the best
-        result is returned.
-    regions : sequence of str, optional
-        The regions of ``surface`` to carry over (default all). MMG keeps the border of a
-        region as a feature line it cannot simplify; the borders between the parts of a
-        union are its seams, so name only the regions that are needed (on the mean
-        labyrinth, carrying the part names left a minimum mean ratio of 0.01, carrying
-        the basal cap alone 0.27, with ridge detection on).
+        Largest distance of the new surface from the old (MMG's ``hausd``; default 0.005 mm,
+        a sixth of the thinnest film of fluid the insertion leaves between array and wall,
+        so that the array placed against the old wall stays clear of the new one).
+    gradation : float
+        Largest ratio of the sizes of neighbouring edges (MMG's ``hgrad``, default 1.3).
     keep : sequence of str
-        Regions (among those carried over) whose triangles shared with ``fixed`` are kept
-        even within ``rings`` of a changed one: the basal cap, which must stay in its plane
-        for the round-window cut (without this, its rim moved out of the plane by 0.01 mm).
+        Regions whose triangles are kept as they are.
+    fixed : TriSurface, optional
+        A surface whose triangles are kept where ``surface`` still has them.
+    rings : int
+        Rings of triangles next to one not in ``fixed`` that are remeshed too (default 2).
+    regions : sequence of str, optional
+        The regions to carry over (default all). MMG keeps the border of a region as a
+        feature line it cannot simplify, so name only the regions needed downstream.
+    min_quality : float, optional
+        If set, the smallest triangle mean ratio to reach (or the kept triangles' own
+        smallest, if lower): below it the next factor of :data:`HAUSDORFF_FACTORS` on
+        ``hausdorff`` is tried, and the best result is returned.
+    per_thickness : float, optional
+        Largest ratio of an edge to the thickness of the body it borders (default 3: a
+        septum of 0.0084 mm, whose tetrahedra had Q_tet 0.084 at the wall's 0.13 mm
+        triangles, then gets 0.025 mm triangles and Q_tet 0.33); None switches it off.
 
     Returns
     -------
@@ -107,237 +179,65 @@ def remesh_seams(
     MeshingError
         If MMG fails, or its output is not closed.
     """
-    for name, value in (("surface", surface), ("fixed", fixed)):
-        if not isinstance(value, TriSurface):
-            raise ConfigError(f"{name}: expected a TriSurface, got {type(value).__name__}")
+    if not isinstance(surface, TriSurface):
+        raise ConfigError(f"surface: expected a TriSurface, got {type(surface).__name__}")
+    if fixed is not None and not isinstance(fixed, TriSurface):
+        raise ConfigError(f"fixed: expected None or a TriSurface, got {type(fixed).__name__}")
     h = check_positive(size, "size", unit="mm")
     h_min = check_positive(min_size, "min_size", unit="mm")
     if h_min > h:
         raise ConfigError(f"min_size: expected at most size ({h} mm), got {h_min} mm")
     hausd = check_positive(hausdorff, "hausdorff", unit="mm")
+    grad = check_range(gradation, "gradation", 1.0, 10.0)
     if isinstance(rings, bool) or not isinstance(rings, (int, np.integer)) or rings < 0:
         raise ConfigError(f"rings: expected a non-negative integer, got {rings!r}")
-    q_ok = check_range(min_quality, "min_quality", 0.0, 1.0)
-    if regions is None:
-        names = sorted(surface.regions)
-    else:
-        if isinstance(regions, str) or not all(isinstance(r, str) for r in regions):
-            raise ConfigError(f"regions: expected a sequence of region names, got {regions!r}")
-        missing = sorted(set(regions) - set(surface.regions))
-        if missing:
-            raise ConfigError(f"regions: expected names of the surface's regions "
-                              f"{sorted(surface.regions)}, got unknown {missing}")
-        names = sorted(set(regions))
-    if isinstance(keep, str) or not set(keep) <= set(names):
-        raise ConfigError(f"keep: expected names among the regions carried over {names}, got {keep!r}")
+    q_ok = None if min_quality is None else check_range(min_quality, "min_quality", 0.0, 1.0)
+    ratio = None if per_thickness is None else check_range(per_thickness, "per_thickness", 0.5, 100.0)
+    names = sorted(surface.regions) if regions is None else _check_names(regions, surface, "regions")
+    kept = _check_names(keep, surface, "keep")
+    if not set(kept) <= set(names):
+        raise ConfigError(f"keep: expected names among the regions carried over {names}, got {list(keep)!r}")
+    _, counts, _ = unique_edges(surface.faces)
+    if not np.all(counts == 2):
+        raise ConfigError(f"surface: expected a closed surface, got {int(np.count_nonzero(counts != 2))} "
+                          "edges not shared by exactly two triangles")
     t0 = time.perf_counter()
-    pts, fcs = surface.points, surface.faces
-    # a triangle is fixed if its three points are those of a triangle of `fixed`
-    key = np.round(np.concatenate([pts, fixed.points]), 9)
-    _, point_id = np.unique(key, axis=0, return_inverse=True)
-    point_id = point_id.ravel()
-    own, other = np.sort(point_id[:len(pts)][fcs], axis=1), np.sort(point_id[len(pts):][fixed.faces], axis=1)
-    dtype = np.dtype([("a", np.int64), ("b", np.int64), ("c", np.int64)])
-    same = np.isin(own.view(dtype).ravel(), other.view(dtype).ravel())
-    free = np.zeros(len(pts), dtype=bool)
-    free[fcs[~same].ravel()] = True
-    for _ in range(int(rings)):
-        free[fcs[free[fcs].any(axis=1)].ravel()] = True
-    pinned = np.zeros(len(fcs), dtype=bool)
-    for name in keep:
-        pinned[surface.regions[name]] = True
-    required = np.flatnonzero(~free[fcs].any(axis=1) | (pinned & same)).astype(np.int32)
-    # MMG references: one per combination of regions (0 is "none")
+    pts, fcs = on_grid(surface.points), surface.faces
+    required = np.zeros(len(fcs), dtype=bool) if fixed is None else _fixed_triangles(surface, fixed, rings)
+    for name in kept:
+        required[surface.regions[name]] = True
+    # MMG references: one per combination of regions
     code = np.zeros(len(fcs), dtype=np.int64)
     for i, name in enumerate(names):
         code[surface.regions[name]] |= 1 << i
     combos, ref = np.unique(code, return_inverse=True)
-    # the kept triangles are not remeshed: a target above their own worst could never be met
     q_in = triangle_mean_ratio(pts, fcs)
-    target = min(q_ok, float(q_in[required].min())) if len(required) else q_ok
+    sizes = None
+    if ratio is not None:
+        t = wall_thickness(pts, fcs, surface.vertex_normals, max_mm=h / ratio)
+        if np.isfinite(t).any():
+            sizes = np.clip(ratio * t, _THIN_FLOOR_MM, h)
+            logger.info("remesh_surface: %d vertices on bodies thinner than %.3g mm (thinnest %.4f mm)",
+                        int(np.isfinite(t).sum()), h / ratio, float(t.min()))
+    # kept triangles are not remeshed: a target above their own worst could never be met
+    target = None if q_ok is None else (min(q_ok, float(q_in[required].min())) if required.any() else q_ok)
     best = None
-    for factor in HAUSDORFF_FACTORS:
-        mesh = mmgpy.MmgMeshS(pts.astype(np.float64), fcs.astype(np.int32))
-        mesh.set_triangles(fcs.astype(np.int32), (ref.ravel() + 1).astype(np.int64))
-        if len(required):
-            mesh.set_required_triangles(required)
-        try:
-            stats = mesh.remesh(hmin=h_min, hmax=h, hausd=hausd * factor, hgrad=1.3, angle=0, verbose=-1)
-        except Exception as exc:  # mmgpy raises RuntimeError on a failed remesh
-            raise MeshingError(f"remesh_seams: MMG failed: {exc}") from exc
-        if stats.get("return_code", 0) != 0:
-            raise MeshingError(f"remesh_seams: MMG returned {stats.get('return_code')}")
-        new_pts = np.asarray(mesh.get_vertices(), dtype=np.float64)
-        new_fcs, new_ref = mesh.get_triangles_with_refs()
-        new_fcs = np.asarray(new_fcs, dtype=np.int64)
-        q = triangle_mean_ratio(new_pts, new_fcs)
-        worst = float(q.min()) if len(q) else 0.0
-        logger.debug("remesh_seams: hausd %g mm: %d triangles, quality min %.3f", hausd * factor,
-                     len(new_fcs), worst)
+    for factor in HAUSDORFF_FACTORS if target is not None else (1.0,):
+        new = _mmg(pts, fcs, ref.ravel(), required, h_min, h, hausd * factor, grad, sizes)
+        worst = float(triangle_mean_ratio(new[0], new[1]).min()) if len(new[1]) else 0.0
+        logger.debug("remesh_surface: hausd %g mm: %d triangles, quality min %.3f", hausd * factor,
+                     len(new[1]), worst)
         if best is None or worst > best[0]:
-            best = (worst, hausd * factor, new_pts, new_fcs, np.asarray(new_ref, dtype=np.int64) - 1)
-        if worst >= target:
+            best = (worst, hausd * factor, *new)
+        if target is None or worst >= target:
             break
-    worst, used_hausd, new_pts, new_fcs, new_ref = best
+    worst, used, new_pts, new_fcs, new_ref = best
     _, counts, _ = unique_edges(new_fcs)
     if not np.all(counts == 2):
-        raise MeshingError(f"remesh_seams: the remeshed surface is not closed "
+        raise MeshingError(f"remesh_surface: the remeshed surface is not closed "
                            f"({int(np.count_nonzero(counts != 2))} edges not used twice)")
     new_code = combos[new_ref]
-    regions = {name: np.flatnonzero(new_code & (1 << i)) for i, name in enumerate(names)}
-    logger.info("remeshed seams: %d -> %d triangles (%d kept), quality min %.3f (was %.3f), "
-                "hausd %g mm, %.2f s", len(fcs), len(new_fcs), len(required), worst,
-                q_in.min(), used_hausd, time.perf_counter() - t0)
-    return TriSurface(new_pts, new_fcs, regions)
-
-
-# --------------------------------------------------------------------------------------
-# surface remeshing (gmsh)
-# --------------------------------------------------------------------------------------
-def remesh_surface(
-    surface: TriSurface,
-    size: float,
-    *,
-    feature_angle: float = 40.0,
-    keep_if_quality: float | None = None,
-) -> TriSurface:
-    """Remesh a triangle surface isotropically with gmsh, keeping its named regions.
-
-    The surface triangles of the model are the interfaces of the volume mesh and bound the
-    quality of the tetrahedra next to them, so a segmentation-style surface (slivers,
-    fans, uneven sizes) should be remeshed first. gmsh re-parametrises the discrete
-    surface (``classifySurfaces`` + ``createGeometry``: patches that can each be mapped to
-    the plane, split at feature edges sharper than ``feature_angle`` and along the borders
-    of the named regions) and meshes it anew at the target size.
-
-    Parameters
-    ----------
-    surface : TriSurface
-        The surface, typically closed; its regions are carried over.
-    size : float, mm
-        Target edge length.
-    feature_angle : float, degrees
-        Dihedral angle above which an edge is kept as a feature curve (default 40).
-    keep_if_quality : float, optional
-        If given and every triangle already has a quality (:func:`~cimodel.geometry.quality.triangle_mean_ratio`) of at
-        least this, the surface is returned unchanged.
-
-    Returns
-    -------
-    TriSurface
-        The remeshed surface; every region is the set of new triangles inside the
-        corresponding old region (its border is a curve of the new mesh).
-
-    Raises
-    ------
-    MeshingError
-        If gmsh cannot re-parametrise or mesh the surface, or the result of a closed input
-        is not closed.
-
-    Notes
-    -----
-    About 100 lines of code in one function, one gmsh session from start to end: it is not
-    called by the pipeline and is kept as it is, not split, until the meshing work (surface
-    sizing for first-time-right meshing) decides whether it, MMG or gmsh's own remeshing
-    stays.
-    """
-    if not isinstance(surface, TriSurface):
-        raise ConfigError(f"surface: expected a TriSurface, got {type(surface).__name__}")
-    h = check_positive(size, "size", unit="mm")
-    angle = check_range(feature_angle, "feature_angle", 0.0, 180.0, unit="degrees")
-    if keep_if_quality is not None:
-        check_range(keep_if_quality, "keep_if_quality", 0.0, 1.0)
-        if triangle_mean_ratio(surface.points, surface.faces).min() >= keep_if_quality:
-            return surface
-    t0 = time.perf_counter()
-    pts, fcs = surface.points, surface.faces
-    names = sorted(surface.regions)
-    code = np.zeros(len(fcs), dtype=np.int64)
-    for i, name in enumerate(names):
-        code[surface.regions[name]] |= 1 << i
-    edges, counts, corner_edge = unique_edges(fcs)
-    closed = bool(np.all(counts == 2))
-    # border edges: the faces on either side belong to different regions
-    e_face = np.repeat(np.arange(len(fcs)), 3)
-    e_idx = corner_edge.ravel()
-    lo = np.full(len(edges), np.iinfo(np.int64).max)
-    hi = np.full(len(edges), -1)
-    np.minimum.at(lo, e_idx, code[e_face])
-    np.maximum.at(hi, e_idx, code[e_face])
-    border = edges[(lo != hi) & (counts >= 2)]
-    used = np.unique(fcs)
-    with gmsh_session("cimodel_remesh", foreign=False) as (gmsh, set_option):
-        gmsh.model.addDiscreteEntity(2, 1)
-        gmsh.model.mesh.addNodes(2, 1, (used + 1).tolist(), pts[used].ravel().tolist())
-        gmsh.model.mesh.addElementsByType(1, 2, [], (fcs + 1).ravel().tolist())
-        if len(border):
-            gmsh.model.addDiscreteEntity(1, 1)
-            gmsh.model.mesh.addElementsByType(1, 1, [], (border + 1).ravel().tolist())
-        try:
-            gmsh.model.mesh.classifySurfaces(np.radians(angle), True, True, np.pi)
-            gmsh.model.mesh.createGeometry()
-        except Exception as exc:
-            raise MeshingError(f"remesh_surface: gmsh could not re-parametrise: {exc}") from exc
-        set_option("Mesh.MeshSizeMin", h)
-        set_option("Mesh.MeshSizeMax", h)
-        set_option("Mesh.MeshSizeFromCurvature", 0)
-        set_option("Mesh.MeshSizeFromPoints", 0)
-        set_option("Mesh.Algorithm", 6)
-        try:
-            gmsh.model.mesh.generate(2)
-            gmsh.model.mesh.optimize("Relocate2D")
-        except Exception as exc:
-            raise MeshingError(f"remesh_surface: gmsh surface meshing failed: {exc}") from exc
-        tags, coord, _ = gmsh.model.mesh.getNodes()
-        tags = np.asarray(tags, dtype=np.int64)
-        coord = np.asarray(coord, dtype=np.float64).reshape(-1, 3)
-        order = np.argsort(tags)
-        tags, coord = tags[order], coord[order]
-        lookup = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
-        lookup[tags] = np.arange(len(tags))
-        patches = []
-        for _, s in gmsh.model.getEntities(2):
-            _, nt = gmsh.model.mesh.getElementsByType(2, s)
-            patches.append(lookup[np.asarray(nt, dtype=np.int64).reshape(-1, 3)])
-    # region and orientation of every new patch from the nearest old faces
-    old_c = pts[fcs].mean(axis=1)
-    old_n = np.cross(pts[fcs[:, 1]] - pts[fcs[:, 0]], pts[fcs[:, 2]] - pts[fcs[:, 0]])
-    tree = cKDTree(old_c)
-    new_faces, new_code = [], []
-    for f in patches:
-        if len(f) == 0:
-            continue
-        c = coord[f].mean(axis=1)
-        n = np.cross(coord[f[:, 1]] - coord[f[:, 0]], coord[f[:, 2]] - coord[f[:, 0]])
-        _, near = tree.query(c)
-        if np.einsum("ij,ij->i", n, old_n[near]).sum() < 0:
-            f = f[:, ::-1]
-        vals, cnt = np.unique(code[near], return_counts=True)
-        new_faces.append(f)
-        new_code.append(np.full(len(f), vals[np.argmax(cnt)]))
-    faces = np.concatenate(new_faces)
-    fcode = np.concatenate(new_code)
-    keep = np.zeros(len(coord), dtype=bool)
-    keep[faces.ravel()] = True
-    remap = np.cumsum(keep) - 1
-    points, faces = coord[keep], remap[faces]
-    if closed:
-        _, c2, _ = unique_edges(faces)
-        if not np.all(c2 == 2):
-            raise MeshingError(
-                f"remesh_surface: the remeshed surface of a closed input is not closed "
-                f"({int((c2 != 2).sum())} edges not used twice)"
-            )
-    regions = {name: np.flatnonzero(fcode & (1 << i)) for i, name in enumerate(names)}
-    out = TriSurface(points, faces, regions)
-    q = triangle_mean_ratio(points, faces)
-    logger.info(
-        "remeshed surface: %d -> %d triangles at %.3g mm, quality min %.3f (was %.3f), %.2f s",
-        len(fcs),
-        len(faces),
-        h,
-        q.min(),
-        triangle_mean_ratio(pts, fcs).min(),
-        time.perf_counter() - t0,
-    )
+    out = TriSurface(new_pts, new_fcs, {name: np.flatnonzero(new_code & (1 << i)) for i, name in enumerate(names)})
+    logger.info("remeshed surface: %d -> %d triangles (%d kept), quality min %.3f (was %.3f), hausd %g mm, %.2f s",
+                len(fcs), len(new_fcs), int(required.sum()), worst, q_in.min(), used, time.perf_counter() - t0)
     return out
