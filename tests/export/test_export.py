@@ -324,6 +324,26 @@ def test_xdmf_hdf5_records_version(tmp_path, small_mesh):
         assert json.loads(h5.attrs["cimodel-metadata"])["n_tets"] == 18
 
 
+def test_inp_cards_are_meshios_byte_for_byte(tmp_path, small_mesh):
+    """The Abaqus cards are written a block at a time (meshio's writer formats row by row),
+    the same bytes as meshio's but for the heading's writer line; meshio reads them back."""
+    import meshio
+
+    path = export.write(tmp_path / "m.inp", small_mesh)
+    sets = {small_mesh.label_names[lab]: [np.nonzero(small_mesh.labels == lab)[0]]
+            for lab in np.unique(small_mesh.labels).tolist()}
+    meshio.abaqus.write(str(tmp_path / "ref.inp"),
+                        meshio_formats._fresh_meshio_mesh(small_mesh, cell_sets=sets))
+    ours = path.read_text(encoding="ascii").splitlines()
+    ref = (tmp_path / "ref.inp").read_text(encoding="ascii").splitlines()
+    assert ours[2].startswith("written by cimodel") and ref[2].startswith("written by meshio")
+    assert ours[:2] == ref[:2] and ours[3:len(ref)] == ref[3:]
+    assert all(line.startswith("**") for line in ours[len(ref):])
+    back = meshio.abaqus.read(str(path))
+    np.testing.assert_array_equal(back.points, small_mesh.points)
+    np.testing.assert_array_equal(back.cells[0].data, small_mesh.tets)
+
+
 def test_inp_element_sets_and_metadata(tmp_path, small_mesh):
     path = export.write(tmp_path / "m.inp", small_mesh, materials=material_table("literature"))
     text = path.read_text(encoding="utf-8")
@@ -601,7 +621,7 @@ def test_failed_write_leaves_no_partial_file(tmp_path, monkeypatch, small_mesh, 
     elif fmt == "xdmf":  # fail after both the .xdmf and the .h5 were written
         monkeypatch.setattr(meshio.xdmf, "write", _failing(meshio.xdmf.write))
     elif fmt == "inp":
-        monkeypatch.setattr(meshio.abaqus, "write", _failing(meshio.abaqus.write))
+        monkeypatch.setattr(meshio_formats, "_write_abaqus", _failing(meshio_formats._write_abaqus))
     else:
         original = Path.write_text
 
