@@ -33,6 +33,7 @@ from .errors import (
     ConfigError,
     DuctTooNarrowError,
     GeometryError,
+    QualityError,
     RoundWindowPlaneError,
 )
 from .export import write, write_materials_json
@@ -411,18 +412,54 @@ def _insertion(cochlea, config: GenerateConfig, model, model_path):
 #: plane): one cheap retry, before any meshing.
 _DEPTH_SHIFTS_MM = (0.0, -0.03)
 
-#: The optimiser passes the pipeline allows after HXT's own: one, Relocate3D (about 3 s).
-#: On the remeshed wall HXT alone meets the thresholds (``BENCHMARKS.md``); a patient that
-#: the one pass cannot mend fails with a QualityError at once instead of minutes later.
-_OPTIMIZERS = ("Relocate3D",)
+#: The optimiser passes the pipeline runs after HXT's own: none. On the remeshed wall HXT
+#: alone meets the thresholds (``BENCHMARKS.md``); a Relocate3D pass mended a sliver by the
+#: bone box (1 patient in 200) but not one by the wall near the apex (1 in 300), which a
+#: wall remeshed with another Hausdorff bound mends (both, 3-4 s): that is the one retry.
+_OPTIMIZERS: tuple[str, ...] = ()
+
+#: Hausdorff bounds (mm) of the wall's remeshing: the first mesh's, and the one retry's (a
+#: different triangulation of the same wall, closer to it) if the first misses the thresholds.
+_WALL_HAUSDORFF_MM = (0.005, 0.004)
 
 
-def _wall_for_mesh(cochlea) -> TriSurface:
+def _wall_for_mesh(cochlea, hausdorff: float = _WALL_HAUSDORFF_MM[0]) -> TriSurface:
     """The cochlea's wall remeshed for the volume mesher (:func:`remesh_surface`): the shape
     model's grid of rings and sections leaves slivers HXT cannot avoid (four vertices of a
     curved wall nearly coplanar) and holds the mean quality at 0.79-0.80; remeshed within
-    0.005 mm, HXT alone meets the thresholds. The basal cap is kept, in its plane."""
-    return remesh_surface(cochlea.lumen, regions=("basal_cap", "round_window"), keep=("basal_cap",))
+    ``hausdorff`` mm, HXT alone meets the thresholds. The basal cap is kept, in its plane."""
+    return remesh_surface(cochlea.lumen, hausdorff=hausdorff, regions=("basal_cap", "round_window"),
+                          keep=("basal_cap",))
+
+
+def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model, model_path):
+    """The wall (and the fluid with the vestibule) and the volume mesh, once more with the
+    wall remeshed differently (:data:`_WALL_HAUSDORFF_MM`) if the first mesh misses the
+    quality thresholds. Returns ``(wall, fluid, labyrinth, bundle, implanted, result, shift,
+    retries)``: ``bundle`` without the fibres the fluid crosses."""
+    bundle0, walls_failed = bundle, []
+    for hausdorff in _WALL_HAUSDORFF_MM:
+        wall = _wall_for_mesh(cochlea, hausdorff)
+        fluid, labyrinth = _labyrinth_fluid(cochlea, wall, config, model)
+        bundle = bundle0
+        if fluid is not None and bundle is not None:
+            # the duct from the scala vestibuli to the vestibule can cross the most basal fibres
+            bundle, left_out = fibres_clear_of(bundle, fluid)
+            labyrinth["fibres_left_out_oc_fraction"] = bundle.metadata.get("left_out_in_fluid", [])
+            if bundle.count == 0:  # a labyrinth across every fibre's central end: no fibres
+                logger.warning("fibres: all %d cross the labyrinth's fluid; the model has none", len(left_out))
+                bundle = None
+        try:
+            out = _volume_mesh(cochlea, implanted, config, model, model_path, wall if fluid is None else fluid)
+            break
+        except QualityError as exc:
+            if hausdorff == _WALL_HAUSDORFF_MM[-1]:
+                raise
+            logger.info("the mesh missed the thresholds (%s); meshing again with the wall remeshed", exc)
+            walls_failed.append({"hausdorff_mm": hausdorff, "error": type(exc).__name__})
+    implanted, result, shift, retries = out
+    retries = {**retries, "count": retries["count"] + len(walls_failed), "wall_remeshed_again": walls_failed}
+    return wall, fluid, labyrinth, bundle, implanted, result, shift, retries
 
 
 def _labyrinth_fluid(cochlea, wall: TriSurface, config: GenerateConfig,
@@ -463,10 +500,11 @@ def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, 
 
     Returns ``(implanted, result, shift, retries)``: the array as meshed (re-inserted if
     moved), the mesher's result, the depth change (mm, 0 or negative) and the record of the
-    retries: every optimiser pass beyond the mesher's first, in the meshing that succeeded and
-    in those that failed, and every meshing again with the array moved
-    (``summary.json["retries"]``, to which :func:`build_model` adds the array's withdrawal
-    from the wall, :func:`_insertion`; 0 when the first mesh meets the thresholds).
+    retries: every optimiser pass beyond the mesher's first and every cut again with the array
+    moved (``summary.json["retries"]``, to which :func:`_mesh_within_wall` adds a wall
+    remeshed again and :func:`build_model` the array's withdrawal from the wall,
+    :func:`_insertion`; 0 when the first mesh meets the thresholds). A QualityError is
+    raised to :func:`_mesh_within_wall`.
     """
     es = _electrode_surface(implanted)
     options = MeshingOptions(soup=SoupOptions(box_margin=config.box_margin_mm), thresholds=QualityThresholds(),
@@ -632,17 +670,8 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
 
     say("volume mesh")
     t = time.perf_counter()
-    wall = _wall_for_mesh(cochlea)
-    fluid, labyrinth = _labyrinth_fluid(cochlea, wall, config, model)
-    if fluid is not None and bundle is not None:
-        # the duct from the scala vestibuli to the vestibule can cross the most basal fibres
-        bundle, left_out = fibres_clear_of(bundle, fluid)
-        labyrinth["fibres_left_out_oc_fraction"] = bundle.metadata.get("left_out_in_fluid", [])
-        if bundle.count == 0:  # a labyrinth across every fibre's central end: no fibres
-            logger.warning("fibres: all %d cross the labyrinth's fluid; the model has none", len(left_out))
-            bundle = None
-    implanted, result, shift, retries = _volume_mesh(cochlea, implanted, config, model, model_path,
-                                                     wall if fluid is None else fluid)
+    _, fluid, labyrinth, bundle, implanted, result, shift, retries = _mesh_within_wall(
+        cochlea, implanted, bundle, config, model, model_path)
     retries = {**retries, "count": retries["count"] + int(withdrawn > 0),
                "array_withdrawn_from_the_wall_mm": withdrawn}
     mesh, report = result.mesh, result.report

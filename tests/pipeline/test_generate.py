@@ -57,8 +57,9 @@ def test_generate_writes_every_file(mean_model):
     assert {"nodes", "tetrahedra", "labels", "quality", "intersections"} <= set(s["mesh"])
     assert {"total", "anatomy", "insertion", "fibers", "mesh", "export"} <= set(s["timing_s"])
     r = s["retries"]  # the mean patient meshes in one pass
-    assert r == {"count": len(r["optimizers"]), "remeshed_with_the_array_moved": [],
-                 "optimizers": list(res.mesh_report.optimizers_run), "array_withdrawn_from_the_wall_mm": 0.0}
+    assert r == {"count": 0, "remeshed_with_the_array_moved": [], "optimizers": [], "wall_remeshed_again": [],
+                 "array_withdrawn_from_the_wall_mm": 0.0}
+    assert res.mesh_report.optimizers_run == ()
     assert s["synthetic"] is True
     import gmsh
     assert s["software"]["gmsh"] == gmsh.__version__ and s["software"]["numpy"] == np.__version__
@@ -349,10 +350,11 @@ def test_typed_errors_survive_the_trip_from_a_worker_process():
     assert type(back) is IntersectionError and back.kinds == {"a x b": 2} and str(back) == "x"
 
 
-def test_every_retry_is_recorded_and_a_quality_failure_is_not_retried(monkeypatch):
-    """A ring in the round-window plane (found before meshing), then a mesh after its one
-    optimiser pass: 1 array moved + 1 pass. A quality failure after the one pass is raised
-    at once: no meshing again, no ladder."""
+def test_every_retry_is_recorded_and_a_quality_failure_is_not_retried_here(monkeypatch):
+    """Within one wall: a ring in the round-window plane (found before meshing), then a mesh
+    (here faked to report one optimiser pass): 1 array moved + 1 pass. A quality failure is
+    raised at once, without moving the array (the one retry for quality is a wall remeshed
+    differently, :func:`_mesh_within_wall`)."""
     from types import SimpleNamespace
 
     import cimodel.pipeline as pl
@@ -381,7 +383,7 @@ def test_every_retry_is_recorded_and_a_quality_failure_is_not_retried(monkeypatc
     moved, _, shift, retries = pl._volume_mesh(cochlea, implanted, config, model, path, wall)
     assert shift == pl._DEPTH_SHIFTS_MM[1] == -0.03
     np.testing.assert_allclose(moved.measures["depth_mm"], implanted.measures["depth_mm"] + shift, atol=1e-6)
-    assert calls == [("Relocate3D",)] * 2
+    assert calls == [pl._OPTIMIZERS] * 2 and pl._OPTIMIZERS == ()
     assert retries == {
         "count": 2,
         "remeshed_with_the_array_moved": [{"depth_shift_mm": 0.0, "error": "RoundWindowPlaneError", "optimizers": []}],
@@ -394,6 +396,44 @@ def test_every_retry_is_recorded_and_a_quality_failure_is_not_retried(monkeypatc
     outcomes = [RoundWindowPlaneError("ring"), RoundWindowPlaneError("ring again")]
     with pytest.raises(RoundWindowPlaneError, match="ring again"):
         pl._volume_mesh(cochlea, implanted, config, model, path, wall)
+
+
+def test_a_mesh_that_misses_the_thresholds_is_made_once_more_on_a_wall_remeshed_differently(monkeypatch):
+    """The one retry for quality: the wall remeshed with the second Hausdorff bound, meshed
+    again (recorded, counted); a second miss is raised."""
+    import cimodel.pipeline as pl
+    from cimodel.errors import QualityError
+
+    walls, outcomes = [], []
+
+    def fake_volume_mesh(cochlea, implanted, config, model, model_path, wall):
+        walls.append(wall)
+        out = outcomes.pop(0)
+        if isinstance(out, Exception):
+            raise out
+        return implanted, "result", 0.0, {"count": 0, "remeshed_with_the_array_moved": [], "optimizers": []}
+
+    monkeypatch.setattr(pl, "_volume_mesh", fake_volume_mesh)
+    from cimodel.ssm import default_model
+
+    model = default_model()
+    cochlea = model.instance(np.zeros(model.n_modes))
+    config = GenerateConfig(fibers=0)
+    outcomes[:] = [QualityError("a sliver"), "ok"]
+    wall, fluid, _, _, _, result, _, retries = pl._mesh_within_wall(cochlea, None, None, config, model, None)
+    assert result == "result" and fluid is None and len(walls) == 2
+    assert pl._WALL_HAUSDORFF_MM == (0.005, 0.004)
+    assert retries == {"count": 1, "remeshed_with_the_array_moved": [], "optimizers": [],
+                       "wall_remeshed_again": [{"hausdorff_mm": 0.005, "error": "QualityError"}]}
+    # the two walls: the same surface, each within 0.01 mm of the lumen (tests/volume),
+    # triangulated differently
+    assert len(walls[0].faces) != len(walls[1].faces)
+    assert np.abs(walls[0].signed_distance(walls[1].points)).max() < 0.02
+    walls.clear()
+    outcomes[:] = [QualityError("a sliver"), QualityError("another")]
+    with pytest.raises(QualityError, match="another"):
+        pl._mesh_within_wall(cochlea, None, None, config, model, None)
+    assert len(walls) == 2
 
 
 def test_an_array_that_crosses_the_wall_is_withdrawn_past_the_crossing():
