@@ -33,7 +33,7 @@ from .errors import (
     ConfigError,
     DuctTooNarrowError,
     GeometryError,
-    QualityError,
+    MeshingError,
     RoundWindowPlaneError,
 )
 from .export import write, write_materials_json
@@ -48,6 +48,7 @@ from .limits import RANGES
 from .materials import MAX_CHANNELS, Stimulation, load_material_table, material_table
 from .render.report import write_report, write_report_html
 from .ssm import default_model, default_model_path, load_shape_model
+from .volume.cut import round_window_plane
 from .volume.mesher import MeshingOptions, mesh_model
 from .volume.quality import QualityThresholds, quality_report
 from .volume.remesh import remesh_surface
@@ -427,9 +428,17 @@ def _wall_for_mesh(cochlea, hausdorff: float = _WALL_HAUSDORFF_MM[0]) -> TriSurf
     """The cochlea's wall remeshed for the volume mesher (:func:`remesh_surface`): the shape
     model's grid of rings and sections leaves slivers HXT cannot avoid (four vertices of a
     curved wall nearly coplanar) and holds the mean quality at 0.79-0.80; remeshed within
-    ``hausdorff`` mm, HXT alone meets the thresholds. The basal cap is kept, in its plane."""
-    return remesh_surface(cochlea.lumen, hausdorff=hausdorff, regions=("basal_cap", "round_window"),
-                          keep=("basal_cap",))
+    ``hausdorff`` mm, HXT alone meets the thresholds. The basal cap is kept, projected onto
+    its plane first: a shape-model draw can bend it (0.0226 mm in 1 of 360, beyond the round-
+    window cut's 0.02 mm tolerance; the cut projects it onto the same plane anyway)."""
+    lumen = cochlea.lumen
+    cap = lumen.regions["basal_cap"]
+    rw = round_window_plane(TriSurface(lumen.points, lumen.faces, {"round_window": cap}))
+    pts = lumen.points.copy()
+    v = np.unique(lumen.faces[cap])
+    pts[v] -= ((pts[v] - rw.point) @ rw.normal)[:, None] * rw.normal
+    return remesh_surface(TriSurface(pts, lumen.faces, lumen.regions), hausdorff=hausdorff,
+                          regions=("basal_cap", "round_window"), keep=("basal_cap",))
 
 
 def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model, model_path):
@@ -452,10 +461,13 @@ def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model,
         try:
             out = _volume_mesh(cochlea, implanted, config, model, model_path, wall if fluid is None else fluid)
             break
-        except QualityError as exc:
+        except MeshingError as exc:
+            # a sliver HXT cannot avoid on this triangulation (a QualityError), or the remeshed
+            # wall crossing itself or failing HXT where two sheets of the lumen are a few µm
+            # apart (0.0015 mm in 1 patient of 360): another triangulation of the wall mends it
             if hausdorff == _WALL_HAUSDORFF_MM[-1]:
                 raise
-            logger.info("the mesh missed the thresholds (%s); meshing again with the wall remeshed", exc)
+            logger.info("the mesh failed (%s); meshing again with the wall remeshed", exc)
             walls_failed.append({"hausdorff_mm": hausdorff, "error": type(exc).__name__})
     implanted, result, shift, retries = out
     retries = {**retries, "count": retries["count"] + len(walls_failed), "wall_remeshed_again": walls_failed}

@@ -399,10 +399,11 @@ def test_every_retry_is_recorded_and_a_quality_failure_is_not_retried_here(monke
 
 
 def test_a_mesh_that_misses_the_thresholds_is_made_once_more_on_a_wall_remeshed_differently(monkeypatch):
-    """The one retry for quality: the wall remeshed with the second Hausdorff bound, meshed
-    again (recorded, counted); a second miss is raised."""
+    """The one retry for a failed mesh: the wall remeshed with the second Hausdorff bound,
+    meshed again (recorded, counted); a second failure is raised. The wall's basal cap is
+    flattened onto its plane first."""
     import cimodel.pipeline as pl
-    from cimodel.errors import QualityError
+    from cimodel.errors import MeshingError, QualityError
 
     walls, outcomes = [], []
 
@@ -430,10 +431,24 @@ def test_a_mesh_that_misses_the_thresholds_is_made_once_more_on_a_wall_remeshed_
     assert len(walls[0].faces) != len(walls[1].faces)
     assert np.abs(walls[0].signed_distance(walls[1].points)).max() < 0.02
     walls.clear()
-    outcomes[:] = [QualityError("a sliver"), QualityError("another")]
+    outcomes[:] = [MeshingError("HXT 3D mesh failed"), QualityError("another")]
     with pytest.raises(QualityError, match="another"):
         pl._mesh_within_wall(cochlea, None, None, config, model, None)
     assert len(walls) == 2
+    # the wall's basal cap lies in its plane (the round-window cut's), the rest remeshed
+    from cimodel.volume.cut import round_window_plane
+
+    bent = cochlea.lumen.points.copy()
+    cap_v = np.unique(cochlea.lumen.faces[cochlea.lumen.regions["basal_cap"]])
+    bent[cap_v[::3]] += 0.06 * np.array([0.3, 0.5, 0.8])  # a cap bent by 0.06 mm
+    from dataclasses import replace
+
+    from cimodel.geometry.surface import TriSurface
+
+    bent_cochlea = replace(cochlea, lumen=TriSurface(bent, cochlea.lumen.faces, cochlea.lumen.regions))
+    rw = lambda s: round_window_plane(TriSurface(s.points, s.faces, {"round_window": s.regions["basal_cap"]}))  # noqa: E731
+    assert rw(bent_cochlea.lumen).deviation > 0.02  # beyond the cut's tolerance
+    assert rw(pl._wall_for_mesh(bent_cochlea)).deviation < 1e-8
 
 
 def test_an_array_that_crosses_the_wall_is_withdrawn_past_the_crossing():
