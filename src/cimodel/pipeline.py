@@ -443,9 +443,10 @@ def _wall_for_mesh(cochlea, hausdorff: float = _WALL_HAUSDORFF_MM[0]) -> TriSurf
 
 def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model, model_path):
     """The wall (and the fluid with the vestibule) and the volume mesh, once more with the
-    wall remeshed differently (:data:`_WALL_HAUSDORFF_MM`) if the first mesh misses the
-    quality thresholds. Returns ``(wall, fluid, labyrinth, bundle, implanted, result, shift,
-    retries)``: ``bundle`` without the fibres the fluid crosses."""
+    wall remeshed differently (:data:`_WALL_HAUSDORFF_MM`) if the first mesh fails (a
+    MeshingError: the quality thresholds missed, the wall crossing itself, HXT failing).
+    Returns ``(fluid, labyrinth, bundle, implanted, result, shift, retries)``: ``bundle``
+    without the fibres the fluid crosses."""
     bundle0, walls_failed = bundle, []
     for hausdorff in _WALL_HAUSDORFF_MM:
         wall = _wall_for_mesh(cochlea, hausdorff)
@@ -471,7 +472,7 @@ def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model,
             walls_failed.append({"hausdorff_mm": hausdorff, "error": type(exc).__name__})
     implanted, result, shift, retries = out
     retries = {**retries, "count": retries["count"] + len(walls_failed), "wall_remeshed_again": walls_failed}
-    return wall, fluid, labyrinth, bundle, implanted, result, shift, retries
+    return fluid, labyrinth, bundle, implanted, result, shift, retries
 
 
 def _labyrinth_fluid(cochlea, wall: TriSurface, config: GenerateConfig,
@@ -682,7 +683,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
 
     say("volume mesh")
     t = time.perf_counter()
-    _, fluid, labyrinth, bundle, implanted, result, shift, retries = _mesh_within_wall(
+    fluid, labyrinth, bundle, implanted, result, shift, retries = _mesh_within_wall(
         cochlea, implanted, bundle, config, model, model_path)
     retries = {**retries, "count": retries["count"] + int(withdrawn > 0),
                "array_withdrawn_from_the_wall_mm": withdrawn}

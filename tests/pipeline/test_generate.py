@@ -421,7 +421,7 @@ def test_a_mesh_that_misses_the_thresholds_is_made_once_more_on_a_wall_remeshed_
     cochlea = model.instance(np.zeros(model.n_modes))
     config = GenerateConfig(fibers=0)
     outcomes[:] = [QualityError("a sliver"), "ok"]
-    wall, fluid, _, _, _, result, _, retries = pl._mesh_within_wall(cochlea, None, None, config, model, None)
+    fluid, _, _, _, result, _, retries = pl._mesh_within_wall(cochlea, None, None, config, model, None)
     assert result == "result" and fluid is None and len(walls) == 2
     assert pl._WALL_HAUSDORFF_MM == (0.005, 0.004)
     assert retries == {"count": 1, "remeshed_with_the_array_moved": [], "optimizers": [],
