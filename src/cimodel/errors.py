@@ -8,6 +8,8 @@ never a message text: the subclasses below are the failures the pipeline reacts 
 
 from __future__ import annotations
 
+import numpy as np
+
 __all__ = [
     "CimodelError",
     "ConfigError",
@@ -81,7 +83,22 @@ class DuctTooNarrowError(InsertionError):
 
 class QualityError(MeshingError):
     """The tetrahedra miss their quality thresholds after every optimiser (the pipeline
-    moves the array by a few hundredths of a millimetre and meshes again)."""
+    meshes once more with the wall remeshed finer where they failed).
+
+    Attributes
+    ----------
+    where : (k, 3) float64, mm
+        Centroids of the tetrahedra below the minimum threshold (the worst 50 at most), or
+        of the worst 50 if only the mean or the 1st percentile is missed; ``(0, 3)`` if
+        unknown.
+    """
+
+    def __init__(self, message: str, where=None) -> None:
+        super().__init__(message)
+        self.where = np.zeros((0, 3)) if where is None else np.asarray(where, dtype=np.float64).reshape(-1, 3)
+
+    def __reduce__(self):
+        return type(self), (str(self), self.where)
 
 
 class RoundWindowPlaneError(MeshingError):

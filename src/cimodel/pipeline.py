@@ -34,6 +34,7 @@ from .errors import (
     DuctTooNarrowError,
     GeometryError,
     MeshingError,
+    QualityError,
     RoundWindowPlaneError,
 )
 from .export import write, write_materials_json
@@ -51,7 +52,7 @@ from .ssm import default_model, default_model_path, load_shape_model
 from .volume.cut import round_window_plane
 from .volume.mesher import MeshingOptions, mesh_model
 from .volume.quality import QualityThresholds, quality_report
-from .volume.remesh import remesh_surface
+from .volume.remesh import refinement_sizes, remesh_surface
 from .volume.surfaces import ElectrodeSurface, ModelSurfaces, SoupOptions
 
 __all__ = ["GenerateConfig", "GenerateResult", "generate", "build_model", "FORMATS", "DEFAULTS_SOURCES"]
@@ -424,21 +425,27 @@ _OPTIMIZERS: tuple[str, ...] = ()
 _WALL_HAUSDORFF_MM = (0.005, 0.004)
 
 
-def _wall_for_mesh(cochlea, hausdorff: float = _WALL_HAUSDORFF_MM[0]) -> TriSurface:
+def _wall_for_mesh(cochlea, hausdorff: float = _WALL_HAUSDORFF_MM[0], refine: tuple | None = None) -> TriSurface:
     """The cochlea's wall remeshed for the volume mesher (:func:`remesh_surface`): the shape
     model's grid of rings and sections leaves slivers HXT cannot avoid (four vertices of a
     curved wall nearly coplanar) and holds the mean quality at 0.79-0.80; remeshed within
-    ``hausdorff`` mm, HXT alone meets the thresholds. The basal cap is kept, projected onto
-    its plane first: a shape-model draw can bend it (0.0226 mm in 1 of 360, beyond the round-
-    window cut's 0.02 mm tolerance; the cut projects it onto the same plane anyway)."""
+    ``hausdorff`` mm, HXT alone meets the thresholds. Sheets closer than 0.01 mm (two turns,
+    or the two walls of the apical duct, in 4 of 842 draws) are moved apart first by a few
+    µm (:func:`~cimodel.volume.remesh.open_gaps`). The basal cap is kept, projected onto its
+    plane first: a shape-model draw can bend it (0.0226 mm in 1 of 360, beyond the round-
+    window cut's 0.02 mm tolerance; the cut projects it onto the same plane anyway).
+    ``refine`` is ``(previous_wall, where)`` for the retry: the wall remeshed finer round
+    the centroids of the tetrahedra that failed on ``previous_wall``."""
     lumen = cochlea.lumen
     cap = lumen.regions["basal_cap"]
     rw = round_window_plane(TriSurface(lumen.points, lumen.faces, {"round_window": cap}))
     pts = lumen.points.copy()
     v = np.unique(lumen.faces[cap])
     pts[v] -= ((pts[v] - rw.point) @ rw.normal)[:, None] * rw.normal
-    return remesh_surface(TriSurface(pts, lumen.faces, lumen.regions), hausdorff=hausdorff,
-                          regions=("basal_cap", "round_window"), keep=("basal_cap",))
+    flat = TriSurface(pts, lumen.faces, lumen.regions)
+    max_sizes = None if refine is None else refinement_sizes(flat, *refine)
+    return remesh_surface(flat, hausdorff=hausdorff, regions=("basal_cap", "round_window"),
+                          keep=("basal_cap",), max_sizes=max_sizes)
 
 
 def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model, model_path):
@@ -447,9 +454,9 @@ def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model,
     MeshingError: the quality thresholds missed, the wall crossing itself, HXT failing).
     Returns ``(fluid, labyrinth, bundle, implanted, result, shift, retries)``: ``bundle``
     without the fibres the fluid crosses."""
-    bundle0, walls_failed = bundle, []
+    bundle0, walls_failed, refine = bundle, [], None
     for hausdorff in _WALL_HAUSDORFF_MM:
-        wall = _wall_for_mesh(cochlea, hausdorff)
+        wall = _wall_for_mesh(cochlea, hausdorff, refine)
         fluid, labyrinth = _labyrinth_fluid(cochlea, wall, config, model)
         bundle = bundle0
         if fluid is not None and bundle is not None:
@@ -468,8 +475,12 @@ def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model,
             # apart (0.0015 mm in 1 patient of 360): another triangulation of the wall mends it
             if hausdorff == _WALL_HAUSDORFF_MM[-1]:
                 raise
-            logger.info("the mesh failed (%s); meshing again with the wall remeshed", exc)
-            walls_failed.append({"hausdorff_mm": hausdorff, "error": type(exc).__name__})
+            where = exc.where if isinstance(exc, QualityError) else np.zeros((0, 3))
+            logger.info("the mesh failed (%s); meshing again with the wall remeshed%s", exc,
+                        f", finer round {len(where)} tetrahedra" if len(where) else "")
+            walls_failed.append({"hausdorff_mm": hausdorff, "error": type(exc).__name__,
+                                 "refined_round_tetrahedra": int(len(where))})
+            refine = (wall, where) if len(where) else None
     implanted, result, shift, retries = out
     retries = {**retries, "count": retries["count"] + len(walls_failed), "wall_remeshed_again": walls_failed}
     return fluid, labyrinth, bundle, implanted, result, shift, retries

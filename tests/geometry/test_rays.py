@@ -101,3 +101,29 @@ def test_wall_thickness_of_a_spherical_shell_is_its_gap():
     assert np.all(np.isinf(wall_thickness(one.points, one.faces, one.vertex_normals, max_mm=0.2)))
     with pytest.raises(ConfigError, match="max_mm: expected a positive number"):
         wall_thickness(one.points, one.faces, one.vertex_normals, max_mm=0.0)
+
+
+def test_wall_thickness_sides_and_a_coarse_wall_facing_a_fine_one():
+    """The shell of bone between a fine sphere (R = 1 mm, 80 x 39 quads) and a coarse one
+    turned inwards (R = 0.96 mm, 24 x 11): the body is on the surface's inside at every
+    vertex and nothing is near outside. The coarse wall's vertices are up to 0.13 mm from
+    the nearest fine vertex, more than ``max_mm`` (0.09) itself: every fine vertex still
+    finds the coarse wall, 0.04 mm plus at most its polygons' sag away."""
+    from scipy.spatial.transform import Rotation
+
+    from cimodel.geometry.surface import TriSurface
+
+    fine, ff = _sphere(40)
+    coarse, cf = _sphere(12)
+    coarse = Rotation.from_rotvec([0.011, 0.007, 0.013]).apply(0.96 * coarse)
+    shell = TriSurface(np.vstack([fine, coarse]), np.vstack([ff, cf[:, ::-1] + len(fine)]))
+    args = (shell.points, shell.faces, shell.vertex_normals)
+    inside = wall_thickness(*args, max_mm=0.09, side="inside")
+    assert np.all(np.isinf(wall_thickness(*args, max_mm=0.09, side="outside")))
+    np.testing.assert_array_equal(wall_thickness(*args, max_mm=0.09), inside)
+    t = inside[: len(fine)]
+    assert np.all(np.isfinite(t))
+    sag_fine, sag_coarse = 1.0 - np.cos(np.pi / 40), 0.96 * (1.0 - np.cos(np.pi / 12))
+    assert t.min() >= 0.04 - sag_fine and t.max() <= 0.04 + sag_coarse + 1e-9
+    with pytest.raises(ConfigError, match="side: expected one of"):
+        wall_thickness(*args, side="left")

@@ -425,11 +425,26 @@ def test_a_mesh_that_misses_the_thresholds_is_made_once_more_on_a_wall_remeshed_
     assert result == "result" and fluid is None and len(walls) == 2
     assert pl._WALL_HAUSDORFF_MM == (0.005, 0.004)
     assert retries == {"count": 1, "remeshed_with_the_array_moved": [], "optimizers": [],
-                       "wall_remeshed_again": [{"hausdorff_mm": 0.005, "error": "QualityError"}]}
+                       "wall_remeshed_again": [{"hausdorff_mm": 0.005, "error": "QualityError",
+                                                "refined_round_tetrahedra": 0}]}
     # the two walls: the same surface, each within 0.01 mm of the lumen (tests/volume),
     # triangulated differently
     assert len(walls[0].faces) != len(walls[1].faces)
     assert np.abs(walls[0].signed_distance(walls[1].points)).max() < 0.02
+    # a QualityError that says where: the wall is remeshed finer there
+    walls.clear()
+    spot = cochlea.lumen.points[cochlea.lumen.faces[len(cochlea.lumen.faces) // 3]].mean(axis=0)
+    outcomes[:] = [QualityError("a sliver", where=[spot]), "ok"]
+    *_, retries = pl._mesh_within_wall(cochlea, None, None, config, model, None)
+    assert retries["wall_remeshed_again"][0]["refined_round_tetrahedra"] == 1
+
+    def edge_near(wall):
+        e = wall.edges_unique
+        mid = wall.points[e].mean(axis=1)
+        length = np.linalg.norm(wall.points[e[:, 0]] - wall.points[e[:, 1]], axis=1)
+        return np.median(length[np.linalg.norm(mid - spot, axis=1) < 0.1])
+
+    assert edge_near(walls[1]) < 0.75 * edge_near(walls[0])
     walls.clear()
     outcomes[:] = [MeshingError("HXT 3D mesh failed"), QualityError("another")]
     with pytest.raises(QualityError, match="another"):
@@ -470,3 +485,22 @@ def test_an_array_that_crosses_the_wall_is_withdrawn_past_the_crossing():
     assert pl._wall_crossing_s(cochlea, implanted) is None
     assert withdrawn >= s + pl._WITHDRAW_PAST_MM - 1e-9
     np.testing.assert_allclose(implanted.measures["depth_mm"], placed.measures["depth_mm"] - withdrawn, atol=1e-6)
+
+
+@pytest.mark.slow  # three full builds, about 30 s on 2 cores
+@pytest.mark.parametrize("patient, retries", [(380, 0), (752, 0), (364, 1)])
+def test_draws_with_sheets_microns_apart_build(patient, retries):
+    """Patients of batch seed 2018 that failed before the wall's gaps were opened: 380 (the
+    apical duct pinched to 0.0002 mm) and 752 (two turns 0.0002 mm apart) now mesh in one
+    pass; 364 (its duct pinched to 0.0015 mm) needs the one retry, the wall remeshed finer
+    round the first mesh's worst tetrahedra (Q_tet min 0.099). Each meets every threshold,
+    its labels fill their surfaces and nothing intersects."""
+    from cimodel.batch import patient_seed
+    from cimodel.geometry.quality import QualityThresholds
+
+    result = build_model(GenerateConfig(seed=patient_seed(2018, patient), fibers=0, formats=("vtu",)))
+    report = result.mesh_report
+    assert report.quality.meets(QualityThresholds())
+    assert max(report.volume_error.values()) < 0.01
+    assert report.intersections is not None and report.intersections.ok
+    assert result.summary["retries"]["count"] == retries

@@ -212,6 +212,39 @@ def test_a_draw_whose_lumen_reaches_the_modiolar_axis_is_rejected():
     assert axis_distance(drawn.weights) >= MIN_BONE_MM
 
 
+def test_a_draw_whose_wall_folds_onto_itself_is_rejected_a_thin_septum_or_duct_is_not():
+    """Patient 687 of batch seed 2018: its first draw's wall folds into a pleat near the apex
+    (vertices with fluid 0.002 mm and bone 0.0045 mm on either side): rejected, drawn
+    again, and the new draw has no vertex thin on both sides. Patients 380 (the apical duct
+    pinched to 0.0002 mm, fluid alone) and 752 (two turns 0.0002 mm apart, bone alone) keep
+    their first draws: the volume model opens those (``tests/volume/test_remesh.py``)."""
+    from cimodel.batch import patient_seed
+    from cimodel.geometry.rays import wall_thickness
+    from cimodel.ssm.model import FOLD_MM
+
+    model = default_model()
+
+    def thin(w):
+        lumen = model.instance(w).lumen
+        args = (lumen.points, lumen.faces, lumen.vertex_normals)
+        return (wall_thickness(*args, max_mm=FOLD_MM, side="outside"),
+                wall_thickness(*args, max_mm=FOLD_MM, side="inside"))
+
+    seed = patient_seed(2018, 687)
+    first = model.sample_weights(seed, valid=False)
+    bone, fluid = thin(first)
+    assert np.any(np.isfinite(bone) & np.isfinite(fluid))
+    drawn = model.sample(seed)
+    assert drawn.redraws == 1 and "folds onto itself" in drawn.rejected[0][1]
+    bone, fluid = thin(drawn.weights)
+    assert not np.any(np.isfinite(bone) & np.isfinite(fluid))
+    for patient, side in ((380, "fluid"), (752, "bone")):
+        drawn = model.sample(patient_seed(2018, patient))
+        assert drawn.redraws == 0
+        bone, fluid = thin(drawn.weights)
+        assert (fluid if side == "fluid" else bone).min() < 0.001, patient
+
+
 def test_a_valid_first_draw_is_kept_unchanged():
     model = default_model()
     for seed in (0, 1, 2):

@@ -154,6 +154,32 @@ def test_quality_thresholds_met(full_result):
         assert stats.min >= 0.1, name
 
 
+def test_a_quality_error_says_where_the_tetrahedra_failed(full_result):
+    """The QualityError of a mesh that misses the thresholds carries the centroids of the
+    tetrahedra below the minimum (at most 50, the worst first), or of the worst 50 when
+    only the mean is missed; it survives pickling (a Dask worker's error)."""
+    import pickle
+
+    from cimodel.errors import QualityError
+    from cimodel.volume.mesher import _check_mesh
+
+    mesh, report = full_result.mesh, full_result.report
+    q = eq6_quality(mesh.points, mesh.tets)
+    centroid = mesh.points[mesh.tets].mean(axis=1)
+    k = int(np.searchsorted(np.sort(q), 0.35))  # how many tetrahedra lie below 0.35
+    assert 0 < k < 50
+    with pytest.raises(QualityError) as info:
+        _check_mesh(report, MeshingOptions(thresholds=QualityThresholds(min=0.35)), mesh, q)
+    np.testing.assert_allclose(info.value.where, centroid[np.argsort(q, kind="stable")[:k]])
+    with pytest.raises(QualityError) as info:
+        _check_mesh(report, MeshingOptions(thresholds=QualityThresholds(mean=0.99, min=0.0)), mesh, q)
+    assert info.value.where.shape == (50, 3)
+    again = pickle.loads(pickle.dumps(info.value))
+    assert str(again) == str(info.value)
+    np.testing.assert_array_equal(again.where, info.value.where)
+    assert QualityError("no place").where.shape == (0, 3)
+
+
 def test_interfaces_conform(full_result):
     mesh, soup = full_result.mesh, full_result.soup
     boundary, max_use = _boundary_faces(mesh.tets)

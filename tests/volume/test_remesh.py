@@ -11,10 +11,12 @@ from scipy.spatial import cKDTree
 
 from cimodel.anatomy import clip_labyrinth
 from cimodel.errors import ConfigError
+from cimodel.geometry.intersections import find_intersections
 from cimodel.geometry.quality import triangle_mean_ratio
+from cimodel.geometry.rays import wall_thickness
 from cimodel.geometry.surface import TriSurface
 from cimodel.ssm import default_model
-from cimodel.volume.remesh import remesh_surface
+from cimodel.volume.remesh import MIN_GAP_MM, open_gaps, refinement_sizes, remesh_surface
 
 
 def _kept(out, points, faces):
@@ -182,3 +184,88 @@ def test_remesh_surface_validation(cochlea):
         remesh_surface(lumen, min_quality=2.0)
     with pytest.raises(ConfigError, match="expected a closed surface"):
         remesh_surface(TriSurface(lumen.points, lumen.faces[1:]))
+    with pytest.raises(ConfigError, match="min_gap: expected a positive"):
+        remesh_surface(lumen, min_gap=0.0)
+    with pytest.raises(ConfigError, match=r"max_sizes: expected \(\d+,\) positive mm"):
+        remesh_surface(lumen, max_sizes=np.ones(3))
+    with pytest.raises(ConfigError, match="gap: expected a positive"):
+        open_gaps(lumen, -0.01)
+    with pytest.raises(ConfigError, match="fixed_vertices: expected a"):
+        open_gaps(lumen, fixed_vertices=np.ones(3, dtype=bool))
+    with pytest.raises(ConfigError, match="factor"):
+        refinement_sizes(lumen, lumen, np.zeros((1, 3)), factor=2.0)
+
+
+def _ico(centre, radius=1.0, subdivisions=4, inward=False):
+    import trimesh
+
+    ico = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
+    faces = ico.faces[:, ::-1] if inward else ico.faces
+    return np.asarray(ico.vertices) + centre, np.asarray(faces)
+
+
+def _thinnest(surface, side):
+    return float(wall_thickness(surface.points, surface.faces, surface.vertex_normals, max_mm=0.05,
+                                side=side).min())
+
+
+def test_open_gaps_opens_a_septum_between_two_spheres_and_a_thin_shell():
+    """Oracles: (1) two unit spheres whose centres are 2.004 mm apart (a septum of 0.004 mm
+    outside the surface, at one spot) are moved apart near that spot only, to at least 0.95 of
+    the gap, by no more than 0.005 mm, and do not cross; (2) a shell between spheres of
+    radius 1 and 0.996 (the inner one turned inwards: a body 0.004 mm thick inside the
+    surface everywhere) becomes at least 0.0095 mm thick, each wall moved by about 0.003 mm;
+    with the outer sphere's vertices fixed, only the inner one moves, by about 0.006 mm; (3) a
+    surface without a thin body comes back as it was."""
+    a, fa = _ico(np.zeros(3))
+    b, fb = _ico(np.array([2.004, 0.0, 0.0]))
+    pair = TriSurface(np.vstack([a, b]), np.vstack([fa, fb + len(a)]))
+    assert _thinnest(pair, "outside") < 0.0045
+    opened, info = open_gaps(pair)
+    assert info["thinnest_mm"] < 0.0045 and info["thinnest_after_mm"] >= 0.95 * MIN_GAP_MM
+    assert _thinnest(opened, "outside") >= 0.95 * MIN_GAP_MM
+    move = np.linalg.norm(opened.points - pair.points, axis=1)
+    assert 0.002 < move.max() <= 0.5 * MIN_GAP_MM + 1e-9
+    far = np.linalg.norm(pair.points - [1.002, 0.0, 0.0], axis=1) > 0.5
+    assert np.all(move[far] == 0.0)
+    assert len(find_intersections(opened.points, opened.faces).pairs) == 0
+
+    outer, fo = _ico(np.zeros(3), 1.0)
+    inner, fi = _ico(np.zeros(3), 0.996, inward=True)
+    shell = TriSurface(np.vstack([outer, inner]), np.vstack([fo, fi + len(outer)]))
+    opened, info = open_gaps(shell)
+    assert _thinnest(opened, "inside") >= 0.95 * MIN_GAP_MM
+    r = np.linalg.norm(opened.points, axis=1)
+    assert r[: len(outer)].mean() == pytest.approx(1.003, abs=5e-4)
+    assert r[len(outer):].mean() == pytest.approx(0.993, abs=5e-4)
+    still = np.zeros(len(shell.points), dtype=bool)
+    still[: len(outer)] = True
+    held, _ = open_gaps(shell, fixed_vertices=still)
+    np.testing.assert_array_equal(held.points[: len(outer)], shell.points[: len(outer)])
+    assert np.linalg.norm(held.points[len(outer):], axis=1).mean() == pytest.approx(0.990, abs=5e-4)
+
+    one = TriSurface(*_ico(np.zeros(3)))
+    same, info = open_gaps(one)
+    assert same is one and info["vertices_moved"] == 0 and info["rounds"] == 0
+
+
+def test_remeshing_refined_round_failed_tetrahedra():
+    """``refinement_sizes`` halves the edges of a remeshed sphere within 0.25 mm of one point
+    (and leaves the rest unbounded); remeshed with them, the edges there are about half as
+    long as elsewhere. (The bounds sit on the input's vertices, MMG's background mesh: the
+    icosphere's edges are 0.08 mm.)"""
+    sphere = TriSurface(*_ico(np.zeros(3)))
+    first = remesh_surface(sphere, size=0.2, min_size=0.02, hausdorff=0.005)
+    spot = np.array([[1.0, 0.0, 0.0]])
+    bounds = refinement_sizes(sphere, first, spot)
+    near = np.linalg.norm(sphere.points - spot, axis=1) <= 0.25
+    assert np.all(np.isfinite(bounds[near]))
+    assert np.isfinite(bounds).sum() <= near.sum() + 3 and np.all(bounds[np.isfinite(bounds)] < 0.15)
+    assert np.all(np.isinf(refinement_sizes(sphere, first, np.zeros((0, 3)))))
+    again = remesh_surface(sphere, size=0.2, min_size=0.02, hausdorff=0.005, max_sizes=bounds)
+    e = again.edges_unique
+    mid = again.points[e].mean(axis=1)
+    length = np.linalg.norm(again.points[e[:, 0]] - again.points[e[:, 1]], axis=1)
+    close = np.linalg.norm(mid - spot, axis=1) < 0.1
+    away = np.linalg.norm(mid - spot, axis=1) > 1.0
+    assert np.median(length[close]) < 0.65 * np.median(length[away])

@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from .._validation import as_faces, as_points, read_only
 from ..errors import ConfigError
 
-__all__ = ["RayHits", "cast_ray", "cast_rays", "wall_thickness"]
+__all__ = ["THICKNESS_SIDES", "RayHits", "cast_ray", "cast_rays", "wall_thickness"]
 
 #: Relative size below which a ray counts as parallel to a triangle's plane.
 _PARALLEL = 1e-12
@@ -57,9 +57,11 @@ class RayHits:
 
 
 def _hits(tri: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Möller-Trumbore for one ray and triangles ``(m, 3, 3)``: distances ``(m,)`` (NaN for a
-    miss) and the sign of ``n · d`` ``(m,)``."""
+    """Möller-Trumbore for triangles ``(m, 3, 3)`` against one ray (``origin`` and
+    ``direction`` of shape ``(3,)``) or one ray each (``(m, 3)``): distances ``(m,)`` (NaN
+    for a miss) and the sign of ``n · d`` ``(m,)``."""
     v0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    direction = np.broadcast_to(direction, e1.shape)
     h = np.cross(direction, e2)
     det = np.einsum("ij,ij->i", e1, h)
     scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
@@ -68,7 +70,7 @@ def _hits(tri: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> tuple[n
     s = origin - v0
     u = inv * np.einsum("ij,ij->i", s, h)
     q = np.cross(s, e1)
-    v = inv * (q @ direction)
+    v = inv * np.einsum("ij,ij->i", q, direction)
     t = inv * np.einsum("ij,ij->i", e2, q)
     hit = ok & (u >= 0.0) & (v >= 0.0) & (u + v <= 1.0) & (t >= 0.0)
     # det = (d × e2) · e1 = −d · (e1 × e2): negative when the ray runs along the normal.
@@ -163,21 +165,25 @@ def cast_rays(points: np.ndarray, faces: np.ndarray, origins: np.ndarray, direct
 
 
 #: Cosine of the angle between two vertex normals above which they count as facing apart
-#: (only vertices with such a neighbour within ``max_mm`` cast rays in :func:`wall_thickness`).
+#: (only vertices with such a neighbour near enough cast rays in :func:`wall_thickness`).
 _FACING = -0.3
 #: Hits nearer than this (mm) to a ray's origin are the origin's own triangles.
 _SELF_MM = 1e-4
+#: The sides :func:`wall_thickness` measures: along the normal, against it, or the nearer.
+THICKNESS_SIDES = ("outside", "inside", "both")
 
 
 def wall_thickness(points: np.ndarray, faces: np.ndarray, normals: np.ndarray, *,
-                   max_mm: float = 0.2) -> np.ndarray:
+                   max_mm: float = 0.2, side: str = "both") -> np.ndarray:
     """The thickness of the bodies on either side of a surface, at each vertex.
 
-    The distance from each vertex along its normal, forwards and backwards, to the next
-    crossing of the surface (the nearer of the two), or ``inf`` beyond ``max_mm``: a thin
-    septum of bone between two turns of a lumen on the outside, a narrow duct on the
-    inside. Only vertices with another vertex within ``max_mm`` whose normal faces the
-    other way cast rays (a few hundred of a cochlea's ten thousand), each against the
+    The distance from each vertex along its normal (``side="outside"``), against it
+    (``"inside"``) or both ways (``"both"``, the nearer), to the next crossing of the
+    surface, or ``inf`` beyond ``max_mm``: with outward normals, a thin septum of bone
+    between two turns of a lumen is outside, a narrow duct inside. Only vertices with
+    another vertex whose normal faces the other way within ``max_mm`` plus the longest edge
+    cast rays (a crossing within ``max_mm`` lies on a triangle with a corner that near; a
+    few hundred to a few thousand of a cochlea's ten thousand vertices), each against the
     triangles within its reach.
 
     Parameters
@@ -188,6 +194,8 @@ def wall_thickness(points: np.ndarray, faces: np.ndarray, normals: np.ndarray, *
         Unit vertex normals.
     max_mm : float, mm
         Farthest thickness measured (default 0.2).
+    side : {"outside", "inside", "both"}
+        Which way to measure (default both).
 
     Returns
     -------
@@ -199,22 +207,42 @@ def wall_thickness(points: np.ndarray, faces: np.ndarray, normals: np.ndarray, *
     reach = float(max_mm)
     if not (math.isfinite(reach) and reach > 0):
         raise ConfigError(f"max_mm: expected a positive number of mm, got {max_mm!r}")
+    if side not in THICKNESS_SIDES:
+        raise ConfigError(f"side: expected one of {THICKNESS_SIDES}, got {side!r}")
     out = np.full(len(pts), np.inf)
-    pairs = cKDTree(pts).query_pairs(reach, output_type="ndarray")
+    if not len(fcs):
+        return out
+    tri = pts[fcs]
+    # a crossing within reach lies on a triangle with a corner j within reach + that
+    # triangle's longest edge, at most the longest edge at j
+    edge = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)
+    longest = np.zeros(len(pts))
+    np.maximum.at(longest, fcs.ravel(), np.repeat(edge.max(axis=1), 3))
+    pairs = cKDTree(pts).query_pairs(reach + float(longest.max()), output_type="ndarray")
     if not len(pairs):
         return out
-    facing = np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]]) < _FACING
-    cand = np.unique(pairs[facing])
-    tri = pts[fcs]
+    a, b = pairs[:, 0], pairs[:, 1]
+    keep = ((np.einsum("ij,ij->i", nrm[a], nrm[b]) < _FACING)
+            & (np.linalg.norm(pts[a] - pts[b], axis=1) <= reach + np.maximum(longest[a], longest[b])))
+    cand = np.unique(pairs[keep])
+    if not len(cand):
+        return out
     centre = tri.mean(axis=1)
-    radius = float(np.linalg.norm(tri - centre[:, None], axis=2).max()) if len(fcs) else 0.0
-    near = cKDTree(centre).query_ball_point(pts[cand], reach + radius)
-    for k, idx in zip(cand, near):
-        sub = tri[np.asarray(idx, dtype=np.int64)]
-        for sign in (1.0, -1.0):
-            d = sign * nrm[k]
-            t, _ = _hits(sub, pts[k], d)
-            t = t[np.isfinite(t) & (t > _SELF_MM) & (t <= reach)]
-            if t.size:
-                out[k] = min(out[k], float(t.min()))
+    radius = np.linalg.norm(tri - centre[:, None], axis=2).max(axis=1)
+    near = cKDTree(centre).query_ball_point(pts[cand], reach + float(radius.max()))
+    counts = np.fromiter((len(idx) for idx in near), dtype=np.int64, count=len(cand))
+    ray = np.repeat(cand, counts)  # every (vertex, nearby triangle) pair
+    face = np.concatenate([np.asarray(idx, dtype=np.int64) for idx in near]) if counts.sum() else ray
+    # only triangles the vertex's normal line passes within their radius, within reach
+    w = centre[face] - pts[ray]
+    along = np.einsum("ij,ij->i", w, nrm[ray])
+    across = np.linalg.norm(w - along[:, None] * nrm[ray], axis=1)
+    close = (across <= radius[face]) & (np.abs(along) <= reach + radius[face])
+    ray, face, along = ray[close], face[close], along[close]
+    for sign in {"outside": (1.0,), "inside": (-1.0,), "both": (1.0, -1.0)}[side]:
+        ahead = sign * along >= -radius[face]
+        r, f = ray[ahead], face[ahead]
+        t, _ = _hits(tri[f], pts[r], sign * nrm[r])
+        ok = np.isfinite(t) & (t > _SELF_MM) & (t <= reach)
+        np.minimum.at(out, r[ok], t[ok])
     return out

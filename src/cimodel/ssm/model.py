@@ -36,6 +36,7 @@ from ..anatomy.labyrinth import (
 )
 from ..errors import ConfigError, ShapeModelError
 from ..geometry.intersections import find_intersections
+from ..geometry.rays import wall_thickness
 from ..geometry.surface import TriSurface
 from .labyrinth import LabyrinthBlock
 from .pca import WeightsClippedWarning, check_mode_weights, principal_modes, truncated_normal
@@ -59,6 +60,13 @@ logger = logging.getLogger(__name__)
 #: 2: an optional labyrinth block (arrays ``labyrinth__*``, header ``labyrinth``); version 1
 #: files (the cochlea alone) are read as before.
 FORMAT_VERSION = 2
+
+#: A lumen's wall folds onto itself where a vertex has both a body of fluid and a body of
+#: bone thinner than this (mm) beside it: an S-shaped pleat of the wall, sheets 0.4 and 2 µm
+#: apart in 1 of 1000 draws of batch seed 2018. Not anatomy (as a self-intersection is not),
+#: and no remeshing can open it: the draw is rejected. A septum or a duct alone this thin is
+#: opened by the volume model (:func:`~cimodel.volume.remesh.open_gaps`).
+FOLD_MM = 0.01
 
 
 @dataclass(frozen=True)
@@ -299,8 +307,9 @@ class ShapeModel:
             bring two turns into contact near ±3 SD), or it comes closer to the modiolar
             axis than the generator's own limit, :data:`~cimodel.anatomy.generator.MIN_BONE_MM`
             (the bony core vanishes; the volume mesh cannot fill it with sound
-            tetrahedra). Of the first 200 patients of batch seed 2018, 5 and 2 draws were
-            rejected for these reasons. The first valid draw of a seed is kept, so seeds
+            tetrahedra), or its wall folds onto itself (:data:`FOLD_MM`). Of the first 200
+            patients of batch seed 2018, 5 and 2 draws were rejected for the first two
+            reasons; of 1000, 1 for the third. The first valid draw of a seed is kept, so seeds
             whose first draw is valid are unaffected.
         max_draws : int
             Give up (ShapeModelError) after this many draws.
@@ -341,6 +350,16 @@ class ShapeModel:
             r = float(np.linalg.norm(v - np.outer(v @ d, d), axis=1).min())
             if r < MIN_BONE_MM:
                 return f"its lumen comes {r:.3f} mm from the modiolar axis (limit {MIN_BONE_MM} mm)"
+        args = (lumen.points, lumen.faces, lumen.vertex_normals)
+        if float(wall_thickness(*args, max_mm=FOLD_MM).min()) < FOLD_MM:
+            bone = wall_thickness(*args, max_mm=FOLD_MM, side="outside")
+            fluid = wall_thickness(*args, max_mm=FOLD_MM, side="inside")
+            folded = np.flatnonzero(np.isfinite(bone) & np.isfinite(fluid))
+            if len(folded):
+                k = folded[np.argmin(np.minimum(bone, fluid)[folded])]
+                return (f"its lumen's wall folds onto itself at {np.round(lumen.points[k], 3).tolist()} mm "
+                        f"({len(folded)} vertices with bone {bone[k]:.4f} mm and fluid {fluid[k]:.4f} mm "
+                        f"thick on either side, both below {FOLD_MM} mm)")
         return None
 
     # ------------------------------------------------------------------ inner ear

@@ -654,8 +654,12 @@ def _label_measures(mesh: TetMesh, soup: SurfaceSoup, q: np.ndarray) -> _LabelMe
     return _LabelMeasures(label_tets, label_volume, enclosed_volume, volume_error, label_quality)
 
 
-def _check_mesh(report: MeshReport, opt: MeshingOptions) -> None:
-    """The label volumes and the quality thresholds.
+#: Most tetrahedra a QualityError locates (its ``where``).
+_WORST_REPORTED = 50
+
+
+def _check_mesh(report: MeshReport, opt: MeshingOptions, mesh: TetMesh, q: np.ndarray) -> None:
+    """The label volumes and the quality thresholds (``q``, of ``mesh``'s tetrahedra).
 
     Raises
     ------
@@ -675,11 +679,16 @@ def _check_mesh(report: MeshReport, opt: MeshingOptions) -> None:
         )
     if not report.quality.meets(opt.thresholds):
         t = opt.thresholds
+        order = np.argsort(q, kind="stable")[:_WORST_REPORTED]
+        if q[order[0]] < t.min:
+            order = order[q[order] < t.min]
+        where = mesh.points[mesh.tets[order]].mean(axis=1)
         raise QualityError(
             f"tetrahedron quality ({opt.quality_name}) {report.quality} misses the thresholds "
             f"mean >= {t.mean}, min >= {t.min}, p01 >= {t.p01} after the optimisers "
             f"{list(report.optimizers_run)}; refine or remesh the input surfaces (the surface "
-            "triangles are kept, so their quality bounds the tetrahedra at the surfaces)"
+            "triangles are kept, so their quality bounds the tetrahedra at the surfaces)",
+            where=where,
         )
 
 
@@ -751,7 +760,7 @@ def mesh_soup(soup: SurfaceSoup, options: MeshingOptions | None = None) -> MeshR
         n_surface_triangles=len(soup.faces),
         timings=MappingProxyType({**{f"soup_{k}": v for k, v in soup.timings.items()}, **timings}),
     )
-    _check_mesh(report, opt)
+    _check_mesh(report, opt, mesh, q)
     logger.info("volume mesh (gmsh %s): %s", gmsh_version, report.summary())
     return MeshResult(mesh=mesh, report=report, soup=soup)
 

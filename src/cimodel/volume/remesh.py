@@ -30,6 +30,7 @@ from typing import Sequence
 
 import mmgpy
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .._validation import check_positive, check_range
 from ..errors import ConfigError, MeshingError
@@ -38,7 +39,7 @@ from ..geometry.rays import wall_thickness
 from ..geometry.surface import TriSurface, unique_edges
 from .soup import on_grid
 
-__all__ = ["remesh_surface"]
+__all__ = ["MIN_GAP_MM", "open_gaps", "refinement_sizes", "remesh_surface"]
 
 logger = logging.getLogger(__name__)
 
@@ -60,6 +61,130 @@ _THIN_FLOOR_MM = 0.004
 #: Factors on ``hausdorff`` tried in turn while the result stays below ``min_quality`` (the
 #: best result is kept).
 HAUSDORFF_FACTORS = (1.0, 0.5, 2.0)
+
+
+#: Thinnest body (mm) :func:`remesh_surface` leaves between two sheets of its surface:
+#: twice its default Hausdorff bound, so that two sheets it may each move by that bound do
+#: not cross. Of 1000 shape-model draws, a few bring two turns or the two walls of the
+#: apical duct within 0.0002-0.002 mm of each other (``BENCHMARKS.md``).
+MIN_GAP_MM = 0.01
+
+#: Rounds of :func:`open_gaps` (each moves a sheet by half of what is missing).
+_GAP_ROUNDS = 8
+
+
+def open_gaps(surface: TriSurface, gap: float = MIN_GAP_MM, *, fixed_vertices: np.ndarray | None = None
+              ) -> tuple[TriSurface, dict]:
+    """Move apart the sheets of a closed surface that come closer than ``gap``.
+
+    Where the body on either side of a vertex is thinner than ``gap`` (:func:`~cimodel.
+    geometry.rays.wall_thickness`: a septum of bone outside the surface, a pinched duct
+    inside it), the vertex moves along its normal, away from the other sheet, by half of
+    what is missing; the other sheet's vertices do the same, and the rounds repeat (at most
+    8) until every body is at least 0.95 ``gap`` thick. Vertices in ``fixed_vertices`` do not
+    move. No vertex moves farther than ``gap / 2`` in one round, so a surface whose sheets are
+    a few µm apart changes by a few µm: the shape model's draws that need it are
+    anatomically the same, and a remesher allowed to move each sheet by up to ``gap / 2``
+    (its Hausdorff bound) cannot make them cross.
+
+    Parameters
+    ----------
+    surface : TriSurface
+        Closed surface with outward normals.
+    gap : float, mm
+        Thinnest body to leave (default :data:`MIN_GAP_MM`).
+    fixed_vertices : (n,) bool, optional
+        Vertices that must not move.
+
+    Returns
+    -------
+    (TriSurface, dict)
+        The surface (``surface`` itself when nothing was thinner) and what moved:
+        ``thinnest_mm`` before and after, ``vertices_moved``, ``max_move_mm``, ``rounds``.
+    """
+    if not isinstance(surface, TriSurface):
+        raise ConfigError(f"surface: expected a TriSurface, got {type(surface).__name__}")
+    g = check_positive(gap, "gap", unit="mm")
+    keep = np.zeros(len(surface.points), dtype=bool)
+    if fixed_vertices is not None:
+        keep = np.asarray(fixed_vertices)
+        if keep.dtype != bool or keep.shape != (len(surface.points),):
+            raise ConfigError(f"fixed_vertices: expected a ({len(surface.points)},) bool array, "
+                              f"got {keep.dtype} of shape {keep.shape}")
+    pts, moved, first, rounds = surface.points, np.zeros(len(surface.points), dtype=bool), None, 0
+    current = surface
+    for rounds in range(1, _GAP_ROUNDS + 1):
+        nrm = current.vertex_normals
+        outside = wall_thickness(pts, current.faces, nrm, max_mm=g, side="outside")
+        inside = wall_thickness(pts, current.faces, nrm, max_mm=g, side="inside")
+        thinnest = float(min(outside.min(), inside.min()))
+        first = thinnest if first is None else first
+        if thinnest >= 0.95 * g:
+            rounds -= 1
+            break
+        # a septum outside pushes the vertex in, a pinched duct inside pushes it out
+        step = np.where(inside < g, (g - inside) / 2, 0.0) - np.where(outside < g, (g - outside) / 2, 0.0)
+        step[keep] = 0.0
+        moved |= step != 0
+        pts = pts + step[:, None] * nrm
+        current = TriSurface(pts, surface.faces, surface.regions)
+    else:
+        thinnest = float(wall_thickness(pts, current.faces, current.vertex_normals, max_mm=g).min())
+    shift = np.linalg.norm(pts - surface.points, axis=1)
+    info = {"gap_mm": g, "thinnest_mm": first, "thinnest_after_mm": thinnest,
+            "vertices_moved": int(moved.sum()), "max_move_mm": float(shift.max()), "rounds": rounds}
+    if moved.any():
+        logger.info("open_gaps: %d vertices moved by up to %.4f mm in %d rounds; thinnest body %.4f -> %.4f mm",
+                    info["vertices_moved"], info["max_move_mm"], rounds, first, thinnest)
+    return current, info
+
+
+def refinement_sizes(surface: TriSurface, previous: TriSurface, where: np.ndarray, *,
+                     radius: float = 0.25, factor: float = 0.5) -> np.ndarray:
+    """Edge bounds for remeshing ``surface`` again finer where a volume mesh failed.
+
+    Every vertex of ``surface`` within ``radius`` of a point of ``where`` (the centroids of
+    the failed tetrahedra, :attr:`~cimodel.errors.QualityError.where`), and the three nearest
+    to each point, gets ``factor`` times
+    the mean edge length of ``previous`` (the remeshed surface the mesh failed on) at its
+    nearest vertex; the others ``inf``. With :func:`remesh_surface`'s ``max_sizes``, the
+    surface is remeshed as before but finer there, its gradation spreading the change.
+
+    Parameters
+    ----------
+    surface : TriSurface
+        The surface to remesh (the one ``previous`` came from).
+    previous : TriSurface
+        Its remeshed form on which the volume mesh failed.
+    where : (k, 3) float, mm
+    radius : float, mm
+        Reach of the refinement round each point (default 0.25 mm).
+    factor : float
+        Ratio of the new edges to the old (default 0.5).
+
+    Returns
+    -------
+    (n,) float64, mm
+    """
+    where = np.asarray(where, dtype=np.float64).reshape(-1, 3)
+    r = check_positive(radius, "radius", unit="mm")
+    f = check_range(factor, "factor", 0.05, 1.0)
+    out = np.full(len(surface.points), np.inf)
+    if not len(where):
+        return out
+    edges = unique_edges(previous.faces)[0]
+    length = np.linalg.norm(previous.points[edges[:, 0]] - previous.points[edges[:, 1]], axis=1)
+    total, count = np.zeros(len(previous.points)), np.zeros(len(previous.points))
+    np.add.at(total, edges.ravel(), np.repeat(length, 2))
+    np.add.at(count, edges.ravel(), 1.0)
+    mean_edge = total / np.maximum(count, 1.0)
+    d, _ = cKDTree(where).query(surface.points, distance_upper_bound=r)
+    # and the few nearest vertices of each point, where the surface's own are sparse
+    _, closest = cKDTree(surface.points).query(where, k=min(3, len(surface.points)))
+    near = np.union1d(np.flatnonzero(np.isfinite(d)), np.ravel(closest))
+    _, nearest = cKDTree(previous.points).query(surface.points[near])
+    out[near] = f * mean_edge[nearest]
+    return out
 
 
 def _fixed_triangles(surface: TriSurface, fixed: TriSurface, rings: int) -> np.ndarray:
@@ -111,6 +236,8 @@ def remesh_surface(
     regions: Sequence[str] | None = None,
     min_quality: float | None = None,
     per_thickness: float | None = 3.0,
+    min_gap: float | None = MIN_GAP_MM,
+    max_sizes: np.ndarray | None = None,
 ) -> TriSurface:
     """Remesh a closed surface isotropically with MMG, but for the triangles it keeps.
 
@@ -133,6 +260,9 @@ def remesh_surface(
     draw of 50), every edge is at most ``per_thickness`` times the thickness (down to
     4 µm): HXT fills a septum thinner than its triangles with flat tetrahedra whose four
     vertices lie on the two walls, and no optimiser can move those.
+
+    Where two sheets of the surface are closer than ``min_gap``, they are moved apart first
+    (:func:`open_gaps`, by at most a few µm), so that the remeshed sheets do not cross.
 
     The input is rounded to the soup's 2^-30 mm grid first (:func:`~cimodel.volume.soup.on_grid`),
     so the same surface built in two processes gives the same remeshed surface bit for bit.
@@ -166,6 +296,12 @@ def remesh_surface(
         Largest ratio of an edge to the thickness of the body it borders (default 3: a
         septum of 0.0084 mm, whose tetrahedra had Q_tet 0.084 at the wall's 0.13 mm
         triangles, then gets 0.025 mm triangles and Q_tet 0.33); None switches it off.
+    min_gap : float, optional
+        Thinnest body left between two sheets (:func:`open_gaps`; default
+        :data:`MIN_GAP_MM`, 0.01 mm); None leaves the surface as it is.
+    max_sizes : (n,) float, mm, optional
+        Largest edge at each vertex of ``surface`` (``inf`` for no bound), on top of the
+        others: :func:`refinement_sizes` where a volume mesh failed.
 
     Returns
     -------
@@ -193,6 +329,12 @@ def remesh_surface(
         raise ConfigError(f"rings: expected a non-negative integer, got {rings!r}")
     q_ok = None if min_quality is None else check_range(min_quality, "min_quality", 0.0, 1.0)
     ratio = None if per_thickness is None else check_range(per_thickness, "per_thickness", 0.5, 100.0)
+    gap = None if min_gap is None else check_positive(min_gap, "min_gap", unit="mm")
+    if max_sizes is not None:
+        max_sizes = np.asarray(max_sizes, dtype=np.float64)
+        if max_sizes.shape != (len(surface.points),) or not np.all(max_sizes > 0):
+            raise ConfigError(f"max_sizes: expected ({len(surface.points)},) positive mm, got shape "
+                              f"{max_sizes.shape}, smallest {np.min(max_sizes, initial=np.inf)}")
     names = sorted(surface.regions) if regions is None else _check_names(regions, surface, "regions")
     kept = _check_names(keep, surface, "keep")
     if not set(kept) <= set(names):
@@ -206,6 +348,12 @@ def remesh_surface(
     required = np.zeros(len(fcs), dtype=bool) if fixed is None else _fixed_triangles(surface, fixed, rings)
     for name in kept:
         required[surface.regions[name]] = True
+    if gap is not None:
+        still = np.zeros(len(pts), dtype=bool)
+        still[fcs[required].ravel()] = True
+        opened, _ = open_gaps(TriSurface(pts, fcs, surface.regions), gap, fixed_vertices=still)
+        pts = on_grid(opened.points)
+        surface = TriSurface(pts, fcs, surface.regions)
     # MMG references: one per combination of regions
     code = np.zeros(len(fcs), dtype=np.int64)
     for i, name in enumerate(names):
@@ -219,6 +367,11 @@ def remesh_surface(
             sizes = np.clip(ratio * t, _THIN_FLOOR_MM, h)
             logger.info("remesh_surface: %d vertices on bodies thinner than %.3g mm (thinnest %.4f mm)",
                         int(np.isfinite(t).sum()), h / ratio, float(t.min()))
+    if max_sizes is not None and np.isfinite(max_sizes).any():
+        bound = np.clip(max_sizes, _THIN_FLOOR_MM, h)
+        sizes = bound if sizes is None else np.minimum(sizes, bound)
+        logger.info("remesh_surface: %d vertices with a size bound (smallest %.4f mm)",
+                    int(np.isfinite(max_sizes).sum()), float(bound.min()))
     # kept triangles are not remeshed: a target above their own worst could never be met
     target = None if q_ok is None else (min(q_ok, float(q_in[required].min())) if required.any() else q_ok)
     best = None
