@@ -387,6 +387,19 @@ def _insertion(cochlea, config: GenerateConfig, model, model_path):
                   wall_margin_mm=config.wall_margin_mm)
     implanted = insert_array(cochlea, config.electrode, depth_mm=config.depth_mm,
                              contacts_out=config.contacts_out, **kwargs)
+    full = config.depth_mm is None and config.contacts_out is None
+    if full and implanted.measures["contacts_outside"] > implanted.design.n_contacts / 2:
+        # A duct that leaves the array less than FACETED_WALL_MM of room over most of its
+        # length (room - radius 0.019-0.026 mm in patient 604 of batch seed 2018) jams the
+        # rod there and the jammed part is dropped: a full insertion that stops at 8 mm. Once
+        # more with the film down to _THIN_FILM_MM where the sections ask for it (the wall
+        # check below and the mesher still refuse a crossing): 20.2 mm, Q_tet min 0.305.
+        logger.warning("a full insertion stopped at %.2f mm with %d of %d contacts outside; inserting again "
+                       "with a film of down to %.3f mm where the duct is narrow",
+                       implanted.measures["depth_mm"], implanted.measures["contacts_outside"],
+                       implanted.design.n_contacts, _THIN_FILM_MM)
+        kwargs["min_wall_margin_mm"] = min(_THIN_FILM_MM, config.wall_margin_mm)
+        implanted = insert_array(cochlea, config.electrode, **kwargs)
     withdrawn = 0.0
     for _ in range(_WITHDRAWALS if config.contacts_out is None else 0):
         s = _wall_crossing_s(cochlea, implanted)
@@ -409,6 +422,12 @@ def _insertion(cochlea, config: GenerateConfig, model, model_path):
     return implanted, withdrawn
 
 
+#: The least film (mm) between array and wall in the one retry of a full insertion that
+#: stopped with more than half its contacts outside (:func:`_insertion`): patients 604 and
+#: 706 of batch seed 2018 (2 of 1000) then reach 20.2 and 22.4 mm instead of 8.0 and 9.2 mm
+#: and mesh in one pass (Q_tet min 0.305, 0.288).
+_THIN_FILM_MM = 0.015
+
 #: Depth changes (mm, outwards) tried in turn when the array's cut at the round window
 #: fails in a way a slightly different array position cures (a carrier triangle in the
 #: plane): one cheap retry, before any meshing.
@@ -421,7 +440,8 @@ _DEPTH_SHIFTS_MM = (0.0, -0.03)
 _OPTIMIZERS: tuple[str, ...] = ()
 
 #: Hausdorff bounds (mm) of the wall's remeshing: the first mesh's, and the one retry's (a
-#: different triangulation of the same wall, closer to it) if the first misses the thresholds.
+#: different triangulation of the same wall, closer to it, and finer round the tetrahedra
+#: that failed when the error says where) if the first misses the thresholds.
 _WALL_HAUSDORFF_MM = (0.005, 0.004)
 
 
@@ -430,7 +450,7 @@ def _wall_for_mesh(cochlea, hausdorff: float = _WALL_HAUSDORFF_MM[0], refine: tu
     model's grid of rings and sections leaves slivers HXT cannot avoid (four vertices of a
     curved wall nearly coplanar) and holds the mean quality at 0.79-0.80; remeshed within
     ``hausdorff`` mm, HXT alone meets the thresholds. Sheets closer than 0.01 mm (two turns,
-    or the two walls of the apical duct, in 4 of 842 draws) are moved apart first by a few
+    or the two walls of the apical duct, in 37 of 1000 draws) are moved apart first by a few
     µm (:func:`~cimodel.volume.remesh.open_gaps`). The basal cap is kept, projected onto its
     plane first: a shape-model draw can bend it (0.0226 mm in 1 of 360, beyond the round-
     window cut's 0.02 mm tolerance; the cut projects it onto the same plane anyway).
@@ -470,9 +490,8 @@ def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model,
             out = _volume_mesh(cochlea, implanted, config, model, model_path, wall if fluid is None else fluid)
             break
         except MeshingError as exc:
-            # a sliver HXT cannot avoid on this triangulation (a QualityError), or the remeshed
-            # wall crossing itself or failing HXT where two sheets of the lumen are a few µm
-            # apart (0.0015 mm in 1 patient of 360): another triangulation of the wall mends it
+            # a sliver HXT cannot avoid on this triangulation (a QualityError: the wall is
+            # remeshed finer round it), or HXT failing: another triangulation of the wall
             if hausdorff == _WALL_HAUSDORFF_MM[-1]:
                 raise
             where = exc.where if isinstance(exc, QualityError) else np.zeros((0, 3))
@@ -550,7 +569,8 @@ def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, 
             logger.info("depth moved by %.2f mm", shift)
             implanted = insert_array(cochlea, config.electrode, depth_mm=depth0 + shift,
                                      insertion=config.insertion, model=model, model_path=model_path,
-                                     wall_margin_mm=implanted.metadata["wall_margin_mm"])
+                                     wall_margin_mm=implanted.metadata["wall_margin_mm"],
+                                     min_wall_margin_mm=implanted.metadata.get("min_wall_margin_mm"))
             es = _electrode_surface(implanted)
         try:
             result = mesh_model(ModelSurfaces(cochlea=lumen_for_mesh, electrode=es), options)
@@ -696,8 +716,9 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
     t = time.perf_counter()
     fluid, labyrinth, bundle, implanted, result, shift, retries = _mesh_within_wall(
         cochlea, implanted, bundle, config, model, model_path)
-    retries = {**retries, "count": retries["count"] + int(withdrawn > 0),
-               "array_withdrawn_from_the_wall_mm": withdrawn}
+    thinner = implanted.metadata.get("min_wall_margin_mm")
+    retries = {**retries, "count": retries["count"] + int(withdrawn > 0) + int(thinner is not None),
+               "array_withdrawn_from_the_wall_mm": withdrawn, "inserted_again_with_a_film_of_mm": thinner}
     mesh, report = result.mesh, result.report
     timing["mesh"] = time.perf_counter() - t
 

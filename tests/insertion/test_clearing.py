@@ -76,7 +76,7 @@ def test_a_jammed_tip_is_dropped_and_the_rest_cleared():
     r = np.full(len(centre), 0.25)
     with pytest.raises(DuctTooNarrowError):
         clear_of_wall(duct, centre, r, margin_mm=0.06, min_margin_mm=FACETED_WALL_MM)
-    x, rk = _cleared(duct, duct, centre, r, 0.06)
+    x, rk = _cleared(duct, duct, centre, r, 0.06, FACETED_WALL_MM)
     assert 2 <= len(x) < len(centre) and len(rk) == len(x)
     np.testing.assert_array_equal(rk, r[-len(x):])
     assert np.all(duct.gap(x) + rk + FACETED_WALL_MM <= 0.005)

@@ -58,7 +58,7 @@ def test_generate_writes_every_file(mean_model):
     assert {"total", "anatomy", "insertion", "fibers", "mesh", "export"} <= set(s["timing_s"])
     r = s["retries"]  # the mean patient meshes in one pass
     assert r == {"count": 0, "remeshed_with_the_array_moved": [], "optimizers": [], "wall_remeshed_again": [],
-                 "array_withdrawn_from_the_wall_mm": 0.0}
+                 "array_withdrawn_from_the_wall_mm": 0.0, "inserted_again_with_a_film_of_mm": None}
     assert res.mesh_report.optimizers_run == ()
     assert s["synthetic"] is True
     import gmsh
@@ -504,3 +504,30 @@ def test_draws_with_sheets_microns_apart_build(patient, retries):
     assert max(report.volume_error.values()) < 0.01
     assert report.intersections is not None and report.intersections.ok
     assert result.summary["retries"]["count"] == retries
+
+
+@pytest.mark.slow  # two insertions and a full build, about 20 s on 2 cores
+def test_a_full_insertion_that_stops_short_is_inserted_again_with_a_thinner_film():
+    """Patient 604 of batch seed 2018: its scala tympani leaves the FLEX28 0.019-0.026 mm
+    of room beside it over most of its length, less than the 0.03 mm film the volume model
+    asks at least, so the rod jams and the full insertion stops at 7.95 mm with 15 of 19
+    contacts outside. The pipeline inserts it again with the film down to 0.015 mm where
+    the sections ask for it: more than 20 mm deep, at most 4 contacts outside, counted as a
+    retry, and the model meets the thresholds."""
+    import cimodel.pipeline as pl
+    from cimodel.batch import patient_seed
+    from cimodel.geometry.quality import QualityThresholds
+    from cimodel.insertion.pipeline import insert_array
+
+    config = GenerateConfig(seed=patient_seed(2018, 604), fibers=0, formats=("vtu",))
+    model, path, w, _, _ = pl._shape_model(config)
+    cochlea = model.instance(w)
+    first = insert_array(cochlea, config.electrode, model=model, model_path=path,
+                         wall_margin_mm=config.wall_margin_mm)
+    assert first.measures["depth_mm"] < 9.0 and first.measures["contacts_outside"] == 15
+    result = build_model(config)
+    s = result.summary
+    assert s["retries"]["inserted_again_with_a_film_of_mm"] == pl._THIN_FILM_MM == 0.015
+    assert s["retries"]["count"] == 1
+    assert s["insertion"]["depth_mm"] > 20.0 and s["insertion"]["contacts_outside"] <= 4
+    assert result.mesh_report.quality.meets(QualityThresholds())

@@ -41,7 +41,7 @@ COLUMNS: Mapping[str, tuple[tuple[str, ...], str, str]] = {
     "q_min": (("mesh", "quality", "min"), "", "Q_tet minimum"),
     "q_p01": (("mesh", "quality", "p01"), "", "Q_tet 1st percentile"),
     "time_s": (("timing_s", "total"), "s", "time per model"),
-    "retries": (("retries", "count"), "", "meshing retries (the wall remeshed again, optimiser passes beyond the first, the array moved at the round window or withdrawn from the wall)"),
+    "retries": (("retries", "count"), "", "retries (the wall remeshed again, optimiser passes beyond the first, the array moved at the round window or withdrawn from the wall, a full insertion stopped short inserted again with a thinner film)"),
     "draws_rejected": (("draws_rejected",), "", "shape draws rejected as no anatomy (reasons in summary.json)"),
 }
 

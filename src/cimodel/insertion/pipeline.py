@@ -153,7 +153,7 @@ def _entry_arc(lumen, traj: np.ndarray, s: np.ndarray) -> float:
 
 def patient_trajectory(
     reference: ReferenceInsertion, cochlea: Cochlea, *, inside_mm: float | None = None,
-    wall_margin_mm: float = 0.01,
+    wall_margin_mm: float = 0.01, min_wall_margin_mm: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The reference trajectory carried into ``cochlea``, kept clear of its wall.
 
@@ -176,6 +176,11 @@ def patient_trajectory(
         clearance asked of the nodes there is what the section leaves (:func:`node_wall_margins`),
         down to ``min(wall_margin_mm, FACETED_WALL_MM)``; elsewhere it is kept. A tip that
         still jams is dropped (:func:`_cleared`).
+    min_wall_margin_mm : float, optional
+        The least clearance instead of :data:`FACETED_WALL_MM` (at least
+        :data:`MIN_WALL_MARGIN_MM`): for a duct that leaves less room than that beside the
+        array over most of its length (the pipeline's one retry for a full insertion
+        stopped short).
 
     Returns
     -------
@@ -195,9 +200,10 @@ def patient_trajectory(
                     len(pts) - keep, len(pts))
         pts, radius, u, local = pts[-keep:], radius[-keep:], u[-keep:], local[-keep:]
     guided = lumen.with_guide(float(radius.max()) + 0.05)
+    least = min(float(wall_margin_mm), FACETED_WALL_MM if min_wall_margin_mm is None else float(min_wall_margin_mm))
 
     def cleared(p, r):
-        return _cleared(lumen, guided, p, r, wall_margin_mm)
+        return _cleared(lumen, guided, p, r, wall_margin_mm, least)
 
     if inside_mm is None:
         return cleared(pts, radius)
@@ -227,12 +233,12 @@ FACETED_WALL_MM = 0.03
 
 
 def _cleared(lumen, guided, pts: np.ndarray, radius: np.ndarray,
-             wall_margin_mm: float) -> tuple[np.ndarray, np.ndarray]:
+             wall_margin_mm: float, least: float) -> tuple[np.ndarray, np.ndarray]:
     """The rod ``pts`` (tip first) cleared of the wall, and its radii: ``(k, 3)``, ``(k,)``.
 
     Each node is asked the clearance its section has room for (:func:`node_wall_margins`),
-    which :func:`clear_of_wall` lowers where it must, to ``min(wall_margin_mm,
-    FACETED_WALL_MM)``. A node that still overlaps the wall is where the array stops: it
+    which :func:`clear_of_wall` lowers where it must, to ``least`` (``min(wall_margin_mm,
+    FACETED_WALL_MM)`` unless asked otherwise). A node that still overlaps the wall is where the array stops: it
     and every node beyond it (nearer the tip) are dropped, a shallower insertion, and the
     rest is cleared again.
 
@@ -242,7 +248,6 @@ def _cleared(lumen, guided, pts: np.ndarray, radius: np.ndarray,
         If fewer than two nodes would be left, or the rod still jams after
         :data:`_CLEARING_ROUNDS` rounds.
     """
-    least = min(float(wall_margin_mm), FACETED_WALL_MM)
     margins = node_wall_margins(lumen, pts, radius, wall_margin_mm, least)
     rounds = 1
     while True:
@@ -379,6 +384,7 @@ def insert_array(
     config_overrides: Mapping[str, Any] | None = None,
     mesh: ElectrodeMesh | None = None,
     wall_margin_mm: float = 0.01,
+    min_wall_margin_mm: float | None = None,
 ) -> ImplantedArray:
     """Insert an electrode array into a cochlea.
 
@@ -408,6 +414,9 @@ def insert_array(
     wall_margin_mm : float
         Clearance kept between the carried trajectory's rod and the wall
         (see :func:`patient_trajectory`).
+    min_wall_margin_mm : float, optional
+        The least clearance where a section has no room for ``wall_margin_mm`` (default
+        :data:`FACETED_WALL_MM`; see :func:`patient_trajectory`).
     """
     t0 = time.perf_counter()
     if not isinstance(cochlea, Cochlea):
@@ -417,6 +426,8 @@ def insert_array(
     if depth_mm is not None and contacts_out is not None:
         raise ConfigError("depth_mm / contacts_out: expected at most one of them, got both")
     RANGES["wall_margin_mm"].check(wall_margin_mm, "wall_margin_mm")
+    if min_wall_margin_mm is not None:
+        RANGES["wall_margin_mm"].check(min_wall_margin_mm, "min_wall_margin_mm")
     if contacts_out is not None and (int(contacts_out) != contacts_out or not 0 <= contacts_out <= 3):
         raise ConfigError(f"contacts_out: expected 0, 1, 2 or 3, got {contacts_out!r}")
     design = load_design(design) if not isinstance(design, ElectrodeDesign) else design
@@ -433,7 +444,7 @@ def insert_array(
                                   config=reference_config(design, **cfg_over) if cfg_over else None)
         t1 = time.perf_counter()
         traj, _ = patient_trajectory(ref, cochlea, inside_mm=design.length_mm,
-                                     wall_margin_mm=wall_margin_mm)
+                                     wall_margin_mm=wall_margin_mm, min_wall_margin_mm=min_wall_margin_mm)
         force_d, force = np.asarray(ref.depth_mm), np.asarray(ref.force_N)
         timings["trajectory_s"] = time.perf_counter() - t1
     else:
@@ -474,6 +485,7 @@ def insert_array(
         entry_s=entry_s, insertion=insertion, force_depth_mm=force_d, force_N=force,
         measures=measures["scalars"], area_change_pct=measures["area"],
         metadata={"cimodel_version": __version__, "timings": timings, "wall_margin_mm": wall_margin_mm,
+                  "min_wall_margin_mm": min_wall_margin_mm,
                   "synthetic": bool(cochlea.metadata.get("synthetic", False))},
     )
 

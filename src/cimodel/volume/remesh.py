@@ -65,8 +65,8 @@ HAUSDORFF_FACTORS = (1.0, 0.5, 2.0)
 
 #: Thinnest body (mm) :func:`remesh_surface` leaves between two sheets of its surface:
 #: twice its default Hausdorff bound, so that two sheets it may each move by that bound do
-#: not cross. Of 1000 shape-model draws, a few bring two turns or the two walls of the
-#: apical duct within 0.0002-0.002 mm of each other (``BENCHMARKS.md``).
+#: not cross. Of the first 1000 patients of batch seed 2018, 37 have two turns or the two
+#: walls of the apical duct closer than this (down to 0.00015 mm; ``BENCHMARKS.md``).
 MIN_GAP_MM = 0.01
 
 #: Rounds of :func:`open_gaps` (each moves a sheet by half of what is missing).
@@ -83,9 +83,12 @@ def open_gaps(surface: TriSurface, gap: float = MIN_GAP_MM, *, fixed_vertices: n
     what is missing; the other sheet's vertices do the same, and the rounds repeat (at most
     8) until every body is at least 0.95 ``gap`` thick. Vertices in ``fixed_vertices`` do not
     move. No vertex moves farther than ``gap / 2`` in one round, so a surface whose sheets are
-    a few µm apart changes by a few µm: the shape model's draws that need it are
-    anatomically the same, and a remesher allowed to move each sheet by up to ``gap / 2``
-    (its Hausdorff bound) cannot make them cross.
+    a few µm apart changes by a few µm (in the 37 of 1000 shape-model draws that need it,
+    0.004 mm in the median, 0.011 mm at most, at a knife edge of the apical duct, whose
+    sheets are not parallel): anatomically the same, and a remesher allowed to move each
+    sheet by up to ``gap / 2`` (its Hausdorff bound) cannot make them cross. A pleat (a
+    vertex thin on both sides) cannot be opened this way; the shape model rejects such draws
+    (:data:`cimodel.ssm.model.FOLD_MM`).
 
     Parameters
     ----------
