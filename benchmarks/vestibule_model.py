@@ -51,7 +51,7 @@ def seam_study(n: int = 30) -> list[dict]:
     for seed in range(n):
         ear = model.sample_inner_ear(seed)
         t = time.perf_counter()
-        wall = _wall_for_mesh(ear.cochlea)  # the pipeline's route: the wall, then the seams
+        wall, _ = _wall_for_mesh(ear.cochlea)  # the pipeline's route: the wall, then the seams
         t_wall = time.perf_counter() - t
         fluid, _ = _labyrinth_fluid(ear.cochlea, wall, GenerateConfig(seed=seed, vestibule=True), model)
         rows.append({"seed": seed, "after": float(triangle_mean_ratio(fluid.points, fluid.faces).min()),

@@ -52,7 +52,8 @@ from .ssm import default_model, default_model_path, load_shape_model
 from .volume.cut import round_window_plane
 from .volume.mesher import MeshingOptions, mesh_model
 from .volume.quality import QualityThresholds, quality_report
-from .volume.remesh import refinement_sizes, remesh_surface
+from .volume.remesh import open_gaps, refinement_sizes, remesh_surface
+from .volume.soup import on_grid
 from .volume.surfaces import ElectrodeSurface, ModelSurfaces, SoupOptions
 
 __all__ = ["GenerateConfig", "GenerateResult", "generate", "build_model", "FORMATS", "DEFAULTS_SOURCES"]
@@ -445,7 +446,8 @@ _OPTIMIZERS: tuple[str, ...] = ()
 _WALL_HAUSDORFF_MM = (0.005, 0.004)
 
 
-def _wall_for_mesh(cochlea, hausdorff: float = _WALL_HAUSDORFF_MM[0], refine: tuple | None = None) -> TriSurface:
+def _wall_for_mesh(cochlea, hausdorff: float = _WALL_HAUSDORFF_MM[0],
+                   refine: tuple | None = None) -> tuple[TriSurface, dict]:
     """The cochlea's wall remeshed for the volume mesher (:func:`remesh_surface`): the shape
     model's grid of rings and sections leaves slivers HXT cannot avoid (four vertices of a
     curved wall nearly coplanar) and holds the mean quality at 0.79-0.80; remeshed within
@@ -455,28 +457,33 @@ def _wall_for_mesh(cochlea, hausdorff: float = _WALL_HAUSDORFF_MM[0], refine: tu
     plane first: a shape-model draw can bend it (0.0226 mm in 1 of 360, beyond the round-
     window cut's 0.02 mm tolerance; the cut projects it onto the same plane anyway).
     ``refine`` is ``(previous_wall, where)`` for the retry: the wall remeshed finer round
-    the centroids of the tetrahedra that failed on ``previous_wall``."""
+    the centroids of the tetrahedra that failed on ``previous_wall``. Returns the wall and
+    :func:`~cimodel.volume.remesh.open_gaps`' record (``summary.json["mesh"]["wall_gaps"]``)."""
     lumen = cochlea.lumen
     cap = lumen.regions["basal_cap"]
     rw = round_window_plane(TriSurface(lumen.points, lumen.faces, {"round_window": cap}))
     pts = lumen.points.copy()
     v = np.unique(lumen.faces[cap])
     pts[v] -= ((pts[v] - rw.point) @ rw.normal)[:, None] * rw.normal
-    flat = TriSurface(pts, lumen.faces, lumen.regions)
+    # the gaps opened here rather than in remesh_surface, the same steps, to record them
+    still = np.zeros(len(pts), dtype=bool)
+    still[v] = True
+    flat, opened = open_gaps(TriSurface(on_grid(pts), lumen.faces, lumen.regions), fixed_vertices=still)
     max_sizes = None if refine is None else refinement_sizes(flat, *refine)
-    return remesh_surface(flat, hausdorff=hausdorff, regions=("basal_cap", "round_window"),
-                          keep=("basal_cap",), max_sizes=max_sizes)
+    wall = remesh_surface(flat, hausdorff=hausdorff, regions=("basal_cap", "round_window"),
+                          keep=("basal_cap",), max_sizes=max_sizes, min_gap=None)
+    return wall, opened
 
 
 def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model, model_path):
     """The wall (and the fluid with the vestibule) and the volume mesh, once more with the
     wall remeshed differently (:data:`_WALL_HAUSDORFF_MM`) if the first mesh fails (a
     MeshingError: the quality thresholds missed, the wall crossing itself, HXT failing).
-    Returns ``(fluid, labyrinth, bundle, implanted, result, shift, retries)``: ``bundle``
-    without the fibres the fluid crosses."""
+    Returns ``(fluid, labyrinth, bundle, implanted, result, shift, retries, gaps)``: ``bundle``
+    without the fibres the fluid crosses, ``gaps`` the wall's opened gaps (:func:`_wall_for_mesh`)."""
     bundle0, walls_failed, refine = bundle, [], None
     for hausdorff in _WALL_HAUSDORFF_MM:
-        wall = _wall_for_mesh(cochlea, hausdorff, refine)
+        wall, gaps = _wall_for_mesh(cochlea, hausdorff, refine)
         fluid, labyrinth = _labyrinth_fluid(cochlea, wall, config, model)
         bundle = bundle0
         if fluid is not None and bundle is not None:
@@ -502,7 +509,7 @@ def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model,
             refine = (wall, where) if len(where) else None
     implanted, result, shift, retries = out
     retries = {**retries, "count": retries["count"] + len(walls_failed), "wall_remeshed_again": walls_failed}
-    return fluid, labyrinth, bundle, implanted, result, shift, retries
+    return fluid, labyrinth, bundle, implanted, result, shift, retries, gaps
 
 
 def _labyrinth_fluid(cochlea, wall: TriSurface, config: GenerateConfig,
@@ -624,7 +631,7 @@ def _label_summary(mesh, report) -> dict[str, dict[str, Any]]:
 
 def _summary(config: GenerateConfig, *, model, w, rejected, fit, anatomy, cochlea, implanted, shift,
              bundle, mesh, report, quality, materials, stimulation, timing, labyrinth,
-             retries) -> dict[str, Any]:
+             retries, gaps) -> dict[str, Any]:
     """The content of ``summary.json`` (see :func:`generate`); ``quality`` is the mesh's
     :func:`cimodel.volume.quality.quality_report`."""
     ins = implanted.measures
@@ -658,6 +665,8 @@ def _summary(config: GenerateConfig, *, model, w, rejected, fit, anatomy, cochle
                         "std": quality.std, "min": quality.min, "p01": quality.p01},
             "intersections": 0 if report.intersections is None else int(len(report.intersections.pairs)),
             "surface_triangles": int(report.n_surface_triangles),
+            "wall_gaps": {**gaps, "note": "sheets of the cochlea's wall closer than gap_mm (two turns, or the "
+                          "two walls of the apical duct) moved apart along their normals before remeshing"},
         },
         "labyrinth": labyrinth,
         "materials": materials.name,
@@ -714,7 +723,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
 
     say("volume mesh")
     t = time.perf_counter()
-    fluid, labyrinth, bundle, implanted, result, shift, retries = _mesh_within_wall(
+    fluid, labyrinth, bundle, implanted, result, shift, retries, gaps = _mesh_within_wall(
         cochlea, implanted, bundle, config, model, model_path)
     thinner = implanted.metadata.get("min_wall_margin_mm")
     retries = {**retries, "count": retries["count"] + int(withdrawn > 0) + int(thinner is not None),
@@ -732,7 +741,7 @@ def build_model(config: GenerateConfig, progress: Callable[[str], None] | None =
     summary = _summary(config, model=model, w=w, rejected=rejected, fit=fit, anatomy=anatomy,
                        cochlea=cochlea, implanted=implanted, shift=shift, bundle=bundle, mesh=mesh,
                        report=report, quality=quality, materials=materials, stimulation=stimulation,
-                       timing=timing, labyrinth=labyrinth, retries=retries)
+                       timing=timing, labyrinth=labyrinth, retries=retries, gaps=gaps)
     return GenerateResult(cochlea=cochlea, implanted=implanted, fibers=bundle, soup=result.soup, mesh=mesh,
                           mesh_report=report,
                           materials=materials, stimulation=stimulation, summary=summary, fluid=fluid)

@@ -378,7 +378,7 @@ def test_every_retry_is_recorded_and_a_quality_failure_is_not_retried_here(monke
     path = default_model_path()  # the shipped reference insertion, not simulated again
     implanted = insert_array(cochlea, config.electrode, model=model, model_path=path,
                              wall_margin_mm=config.wall_margin_mm)
-    wall = pl._wall_for_mesh(cochlea)
+    wall, _ = pl._wall_for_mesh(cochlea)
     outcomes = [RoundWindowPlaneError("ring"), SimpleNamespace(report=SimpleNamespace(optimizers_run=("Relocate3D",)))]
     moved, _, shift, retries = pl._volume_mesh(cochlea, implanted, config, model, path, wall)
     assert shift == pl._DEPTH_SHIFTS_MM[1] == -0.03
@@ -421,7 +421,8 @@ def test_a_mesh_that_misses_the_thresholds_is_made_once_more_on_a_wall_remeshed_
     cochlea = model.instance(np.zeros(model.n_modes))
     config = GenerateConfig(fibers=0)
     outcomes[:] = [QualityError("a sliver"), "ok"]
-    fluid, _, _, _, result, _, retries = pl._mesh_within_wall(cochlea, None, None, config, model, None)
+    fluid, _, _, _, result, _, retries, gaps = pl._mesh_within_wall(cochlea, None, None, config, model, None)
+    assert gaps["vertices_moved"] == 0 and gaps["thinnest_mm"] is None  # the mean shape has no thin body
     assert result == "result" and fluid is None and len(walls) == 2
     assert pl._WALL_HAUSDORFF_MM == (0.005, 0.004)
     assert retries == {"count": 1, "remeshed_with_the_array_moved": [], "optimizers": [],
@@ -435,7 +436,7 @@ def test_a_mesh_that_misses_the_thresholds_is_made_once_more_on_a_wall_remeshed_
     walls.clear()
     spot = cochlea.lumen.points[cochlea.lumen.faces[len(cochlea.lumen.faces) // 3]].mean(axis=0)
     outcomes[:] = [QualityError("a sliver", where=[spot]), "ok"]
-    *_, retries = pl._mesh_within_wall(cochlea, None, None, config, model, None)
+    *_, retries, _ = pl._mesh_within_wall(cochlea, None, None, config, model, None)
     assert retries["wall_remeshed_again"][0]["refined_round_tetrahedra"] == 1
 
     def edge_near(wall):
@@ -463,7 +464,7 @@ def test_a_mesh_that_misses_the_thresholds_is_made_once_more_on_a_wall_remeshed_
     bent_cochlea = replace(cochlea, lumen=TriSurface(bent, cochlea.lumen.faces, cochlea.lumen.regions))
     rw = lambda s: round_window_plane(TriSurface(s.points, s.faces, {"round_window": s.regions["basal_cap"]}))  # noqa: E731
     assert rw(bent_cochlea.lumen).deviation > 0.02  # beyond the cut's tolerance
-    assert rw(pl._wall_for_mesh(bent_cochlea)).deviation < 1e-8
+    assert rw(pl._wall_for_mesh(bent_cochlea)[0]).deviation < 1e-8
 
 
 def test_an_array_that_crosses_the_wall_is_withdrawn_past_the_crossing():
@@ -504,6 +505,9 @@ def test_draws_with_sheets_microns_apart_build(patient, retries):
     assert max(report.volume_error.values()) < 0.01
     assert report.intersections is not None and report.intersections.ok
     assert result.summary["retries"]["count"] == retries
+    gaps = result.summary["mesh"]["wall_gaps"]
+    assert gaps["vertices_moved"] > 0 and gaps["thinnest_mm"] < 0.002 and gaps["thinnest_after_mm"] >= 0.0095
+    assert gaps["max_move_mm"] < 0.0065
 
 
 @pytest.mark.slow  # two insertions and a full build, about 20 s on 2 cores

@@ -246,7 +246,7 @@ def test_open_gaps_opens_a_septum_between_two_spheres_and_a_thin_shell():
 
     one = TriSurface(*_ico(np.zeros(3)))
     same, info = open_gaps(one)
-    assert same is one and info["vertices_moved"] == 0 and info["rounds"] == 0
+    assert same is one and info["vertices_moved"] == 0 and info["rounds"] == 0 and info["thinnest_mm"] is None
 
 
 def test_remeshing_refined_round_failed_tetrahedra():

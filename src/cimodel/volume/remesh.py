@@ -103,7 +103,8 @@ def open_gaps(surface: TriSurface, gap: float = MIN_GAP_MM, *, fixed_vertices: n
     -------
     (TriSurface, dict)
         The surface (``surface`` itself when nothing was thinner) and what moved:
-        ``thinnest_mm`` before and after, ``vertices_moved``, ``max_move_mm``, ``rounds``.
+        ``thinnest_mm`` before and ``thinnest_after_mm`` (None where no body is thinner than
+        ``gap``), ``vertices_moved``, ``max_move_mm``, ``rounds``.
     """
     if not isinstance(surface, TriSurface):
         raise ConfigError(f"surface: expected a TriSurface, got {type(surface).__name__}")
@@ -134,7 +135,10 @@ def open_gaps(surface: TriSurface, gap: float = MIN_GAP_MM, *, fixed_vertices: n
     else:
         thinnest = float(wall_thickness(pts, current.faces, current.vertex_normals, max_mm=g).min())
     shift = np.linalg.norm(pts - surface.points, axis=1)
-    info = {"gap_mm": g, "thinnest_mm": first, "thinnest_after_mm": thinnest,
+    def finite(x):
+        return float(x) if np.isfinite(x) else None
+
+    info = {"gap_mm": g, "thinnest_mm": finite(first), "thinnest_after_mm": finite(thinnest),
             "vertices_moved": int(moved.sum()), "max_move_mm": float(shift.max()), "rounds": rounds}
     if moved.any():
         logger.info("open_gaps: %d vertices moved by up to %.4f mm in %d rounds; thinnest body %.4f -> %.4f mm",
