@@ -73,6 +73,10 @@ MIN_GAP_MM = 0.01
 _GAP_ROUNDS = 8
 
 
+def _finite(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
 def open_gaps(surface: TriSurface, gap: float = MIN_GAP_MM, *, fixed_vertices: np.ndarray | None = None
               ) -> tuple[TriSurface, dict]:
     """Move apart the sheets of a closed surface that come closer than ``gap``.
@@ -135,10 +139,7 @@ def open_gaps(surface: TriSurface, gap: float = MIN_GAP_MM, *, fixed_vertices: n
     else:
         thinnest = float(wall_thickness(pts, current.faces, current.vertex_normals, max_mm=g).min())
     shift = np.linalg.norm(pts - surface.points, axis=1)
-    def finite(x):
-        return float(x) if np.isfinite(x) else None
-
-    info = {"gap_mm": g, "thinnest_mm": finite(first), "thinnest_after_mm": finite(thinnest),
+    info = {"gap_mm": g, "thinnest_mm": _finite(first), "thinnest_after_mm": _finite(thinnest),
             "vertices_moved": int(moved.sum()), "max_move_mm": float(shift.max()), "rounds": rounds}
     if moved.any():
         logger.info("open_gaps: %d vertices moved by up to %.4f mm in %d rounds; thinnest body %.4f -> %.4f mm",
@@ -152,9 +153,8 @@ def refinement_sizes(surface: TriSurface, previous: TriSurface, where: np.ndarra
 
     Every vertex of ``surface`` within ``radius`` of a point of ``where`` (the centroids of
     the failed tetrahedra, :attr:`~cimodel.errors.QualityError.where`), and the three nearest
-    to each point, gets ``factor`` times
-    the mean edge length of ``previous`` (the remeshed surface the mesh failed on) at its
-    nearest vertex; the others ``inf``. With :func:`remesh_surface`'s ``max_sizes``, the
+    to each point, gets ``factor`` times the mean edge length of ``previous`` (the remeshed
+    surface the mesh failed on) at its nearest vertex; the others ``inf``. With :func:`remesh_surface`'s ``max_sizes``, the
     surface is remeshed as before but finer there, its gradation spreading the change.
 
     Parameters
