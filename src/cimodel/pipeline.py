@@ -437,8 +437,13 @@ _DEPTH_SHIFTS_MM = (0.0, -0.03)
 #: The optimiser passes the pipeline runs after HXT's own: none. On the remeshed wall HXT
 #: alone meets the thresholds (``BENCHMARKS.md``); a Relocate3D pass mended a sliver by the
 #: bone box (1 patient in 200) but not one by the wall near the apex (1 in 300), which a
-#: wall remeshed with another Hausdorff bound mends (both, 3-4 s): that is the one retry.
+#: wall remeshed with another Hausdorff bound mends (3-4 s).
 _OPTIMIZERS: tuple[str, ...] = ()
+#: The one retry's passes when the failed tetrahedra all lie farther than
+#: :data:`_RELOCATE_BEYOND_MM` from the wall (a sliver by the bone box: patient 371 of batch
+#: seed 2018, Q_tet min 0.061 on either wall, 0.244 after Relocate3D).
+_RETRY_OPTIMIZERS: tuple[str, ...] = ("Relocate3D",)
+_RELOCATE_BEYOND_MM = 0.5
 
 #: Hausdorff bounds (mm) of the wall's remeshing: the first mesh's, and the one retry's (a
 #: different triangulation of the same wall, closer to it, and finer round the tetrahedra
@@ -476,14 +481,16 @@ def _wall_for_mesh(cochlea, hausdorff: float = _WALL_HAUSDORFF_MM[0],
 
 
 def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model, model_path):
-    """The wall (and the fluid with the vestibule) and the volume mesh, once more with the
-    wall remeshed differently (:data:`_WALL_HAUSDORFF_MM`) if the first mesh fails (a
-    MeshingError: the quality thresholds missed, the wall crossing itself, HXT failing).
+    """The wall (and the fluid with the vestibule) and the volume mesh, once more if the
+    first mesh fails (a MeshingError: the quality thresholds missed, the wall crossing
+    itself, HXT failing): with the wall remeshed differently (:data:`_WALL_HAUSDORFF_MM`,
+    finer round the failed tetrahedra), or with a Relocate3D pass when those lie away from
+    the wall (:data:`_RETRY_OPTIMIZERS`).
     Returns ``(fluid, labyrinth, bundle, implanted, result, shift, retries, gaps)``: ``bundle``
     without the fibres the fluid crosses, ``gaps`` the wall's opened gaps (:func:`_wall_for_mesh`)."""
-    bundle0, walls_failed, refine = bundle, [], None
-    for hausdorff in _WALL_HAUSDORFF_MM:
-        wall, gaps = _wall_for_mesh(cochlea, hausdorff, refine)
+    bundle0, walls_failed, optimizers = bundle, [], _OPTIMIZERS
+    wall, gaps = _wall_for_mesh(cochlea, _WALL_HAUSDORFF_MM[0])
+    for attempt in (0, 1):
         fluid, labyrinth = _labyrinth_fluid(cochlea, wall, config, model)
         bundle = bundle0
         if fluid is not None and bundle is not None:
@@ -494,19 +501,27 @@ def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model,
                 logger.warning("fibres: all %d cross the labyrinth's fluid; the model has none", len(left_out))
                 bundle = None
         try:
-            out = _volume_mesh(cochlea, implanted, config, model, model_path, wall if fluid is None else fluid)
+            out = _volume_mesh(cochlea, implanted, config, model, model_path, wall if fluid is None else fluid,
+                               optimizers)
             break
         except MeshingError as exc:
-            # a sliver HXT cannot avoid on this triangulation (a QualityError: the wall is
-            # remeshed finer round it), or HXT failing: another triangulation of the wall
-            if hausdorff == _WALL_HAUSDORFF_MM[-1]:
+            if attempt == 1:
                 raise
+            # The one retry. A sliver HXT cannot avoid on this triangulation (a QualityError
+            # that says where): by the wall, the wall remeshed finer round it; away from it (by
+            # the bone box), the same surfaces meshed again with a Relocate3D pass. HXT failing
+            # or the wall crossing itself: another triangulation of the wall.
             where = exc.where if isinstance(exc, QualityError) else np.zeros((0, 3))
+            if len(where) and float(np.abs(wall.signed_distance(where)).min()) > _RELOCATE_BEYOND_MM:
+                logger.info("the mesh failed (%s) %.1f mm or more from the wall; meshing again with a "
+                            "Relocate3D pass", exc, _RELOCATE_BEYOND_MM)
+                optimizers = _RETRY_OPTIMIZERS
+                continue
             logger.info("the mesh failed (%s); meshing again with the wall remeshed%s", exc,
                         f", finer round {len(where)} tetrahedra" if len(where) else "")
-            walls_failed.append({"hausdorff_mm": hausdorff, "error": type(exc).__name__,
+            walls_failed.append({"hausdorff_mm": _WALL_HAUSDORFF_MM[0], "error": type(exc).__name__,
                                  "refined_round_tetrahedra": int(len(where))})
-            refine = (wall, where) if len(where) else None
+            wall, gaps = _wall_for_mesh(cochlea, _WALL_HAUSDORFF_MM[1], (wall, where) if len(where) else None)
     implanted, result, shift, retries = out
     retries = {**retries, "count": retries["count"] + len(walls_failed), "wall_remeshed_again": walls_failed}
     return fluid, labyrinth, bundle, implanted, result, shift, retries, gaps
@@ -543,7 +558,8 @@ def _labyrinth_fluid(cochlea, wall: TriSurface, config: GenerateConfig,
                    "fluid_volume_mm3": float(fluid.volume), "cochlea_volume_mm3": float(cochlea.lumen.volume)}
 
 
-def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, wall: TriSurface):
+def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, wall: TriSurface,
+                 optimizers: tuple[str, ...] = _OPTIMIZERS):
     """Mesh the implanted cochlea within ``wall`` (the fluid body's remeshed surface:
     :func:`_wall_for_mesh`, or :func:`_labyrinth_fluid`'s), moving the array out a little if
     its cut at the round window fails.
@@ -558,7 +574,7 @@ def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, 
     """
     es = _electrode_surface(implanted)
     options = MeshingOptions(soup=SoupOptions(box_margin=config.box_margin_mm), thresholds=QualityThresholds(),
-                             optimizers=_OPTIMIZERS)
+                             optimizers=optimizers)
     # The array leaves through the basal end of the duct; the mesher lets it through the
     # region named "round_window". The anatomical round window is the scala tympani half of
     # the basal cap; a thick array near the basilar partition can cross the cap just above

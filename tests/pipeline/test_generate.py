@@ -399,20 +399,24 @@ def test_every_retry_is_recorded_and_a_quality_failure_is_not_retried_here(monke
 
 
 def test_a_mesh_that_misses_the_thresholds_is_made_once_more_on_a_wall_remeshed_differently(monkeypatch):
-    """The one retry for a failed mesh: the wall remeshed with the second Hausdorff bound,
-    meshed again (recorded, counted); a second failure is raised. The wall's basal cap is
+    """The one retry for a failed mesh: the wall remeshed with the second Hausdorff bound
+    (finer round the failed tetrahedra when the error says where), or, when those lie away
+    from the wall, the same wall meshed with a Relocate3D pass; meshed again (recorded,
+    counted); a second failure is raised. The wall's basal cap is
     flattened onto its plane first."""
     import cimodel.pipeline as pl
     from cimodel.errors import MeshingError, QualityError
 
-    walls, outcomes = [], []
+    walls, outcomes, passes = [], [], []
 
-    def fake_volume_mesh(cochlea, implanted, config, model, model_path, wall):
+    def fake_volume_mesh(cochlea, implanted, config, model, model_path, wall, optimizers=()):
         walls.append(wall)
+        passes.append(tuple(optimizers))
         out = outcomes.pop(0)
         if isinstance(out, Exception):
             raise out
-        return implanted, "result", 0.0, {"count": 0, "remeshed_with_the_array_moved": [], "optimizers": []}
+        return implanted, "result", 0.0, {"count": len(optimizers), "remeshed_with_the_array_moved": [],
+                                          "optimizers": list(optimizers)}
 
     monkeypatch.setattr(pl, "_volume_mesh", fake_volume_mesh)
     from cimodel.ssm import default_model
@@ -446,6 +450,13 @@ def test_a_mesh_that_misses_the_thresholds_is_made_once_more_on_a_wall_remeshed_
         return np.median(length[np.linalg.norm(mid - spot, axis=1) < 0.1])
 
     assert edge_near(walls[1]) < 0.75 * edge_near(walls[0])
+    assert passes[-2:] == [(), ()]
+    # failed tetrahedra away from the wall (by the bone box): the same wall, a Relocate3D pass
+    walls.clear()
+    outcomes[:] = [QualityError("a sliver by the box", where=[cochlea.lumen.points.max(axis=0) + 1.5]), "ok"]
+    *_, retries, _ = pl._mesh_within_wall(cochlea, None, None, config, model, None)
+    assert walls[1] is walls[0] and passes[-2:] == [(), ("Relocate3D",)]
+    assert retries["count"] == 1 and retries["optimizers"] == ["Relocate3D"] and retries["wall_remeshed_again"] == []
     walls.clear()
     outcomes[:] = [MeshingError("HXT 3D mesh failed"), QualityError("another")]
     with pytest.raises(QualityError, match="another"):
@@ -534,4 +545,18 @@ def test_a_full_insertion_that_stops_short_is_inserted_again_with_a_thinner_film
     assert s["retries"]["inserted_again_with_a_film_of_mm"] == pl._THIN_FILM_MM == 0.015
     assert s["retries"]["count"] == 1
     assert s["insertion"]["depth_mm"] > 20.0 and s["insertion"]["contacts_outside"] <= 4
+    assert result.mesh_report.quality.meets(QualityThresholds())
+
+
+@pytest.mark.slow  # a build with its retry, about 15 s on 2 cores
+def test_a_sliver_by_the_bone_box_gets_a_relocate3d_pass():
+    """Patient 371 of batch seed 2018: its first mesh misses Q_tet min 0.1 at a bone
+    tetrahedron 3.7 mm from the wall, by the bone box (0.061; 0.063 with the wall remeshed
+    again). The retry meshes the same surfaces with a Relocate3D pass: the thresholds met."""
+    from cimodel.batch import patient_seed
+    from cimodel.geometry.quality import QualityThresholds
+
+    result = build_model(GenerateConfig(seed=patient_seed(2018, 371), fibers=0, formats=("vtu",)))
+    retries = result.summary["retries"]
+    assert retries["count"] == 1 and retries["optimizers"] == ["Relocate3D"] and retries["wall_remeshed_again"] == []
     assert result.mesh_report.quality.meets(QualityThresholds())
