@@ -434,16 +434,13 @@ _THIN_FILM_MM = 0.015
 #: plane): one cheap retry, before any meshing.
 _DEPTH_SHIFTS_MM = (0.0, -0.03)
 
-#: The optimiser passes the pipeline runs after HXT's own: none. On the remeshed wall HXT
-#: alone meets the thresholds (``BENCHMARKS.md``); a Relocate3D pass mended a sliver by the
-#: bone box (1 patient in 200) but not one by the wall near the apex (1 in 300), which a
-#: wall remeshed with another Hausdorff bound mends (3-4 s).
-_OPTIMIZERS: tuple[str, ...] = ()
-#: The one retry's passes when the failed tetrahedra all lie farther than
-#: :data:`_RELOCATE_BEYOND_MM` from the wall (a sliver by the bone box: patient 371 of batch
-#: seed 2018, Q_tet min 0.061 on either wall, 0.244 after Relocate3D).
-_RETRY_OPTIMIZERS: tuple[str, ...] = ("Relocate3D",)
-_RELOCATE_BEYOND_MM = 0.5
+#: The optimiser pass run in the meshing process when HXT's mesh misses the thresholds (the
+#: first pass, not a retry; none runs otherwise): Relocate3D. In 1000 patients of batch seed
+#: 2018, 10 first meshes missed them, 9 by slivers in bone by the bone box (0.5-3.7 mm from
+#: the wall; patient 371: Q_tet min 0.061, which the wall remeshed again leaves at 0.063),
+#: all mended by it (0.18-0.31), in the same meshing run. Near the wall it does not mend them
+#: (patient 259 of the second part: 0.076), the wall remeshed again does (the one retry).
+_OPTIMIZERS: tuple[str, ...] = ("Relocate3D",)
 
 #: Hausdorff bounds (mm) of the wall's remeshing: the first mesh's, and the one retry's (a
 #: different triangulation of the same wall, closer to it, and finer round the tetrahedra
@@ -482,13 +479,12 @@ def _wall_for_mesh(cochlea, hausdorff: float = _WALL_HAUSDORFF_MM[0],
 
 def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model, model_path):
     """The wall (and the fluid with the vestibule) and the volume mesh, once more if the
-    first mesh fails (a MeshingError: the quality thresholds missed, the wall crossing
-    itself, HXT failing): with the wall remeshed differently (:data:`_WALL_HAUSDORFF_MM`,
-    finer round the failed tetrahedra), or with a Relocate3D pass when those lie away from
-    the wall (:data:`_RETRY_OPTIMIZERS`).
+    first mesh fails (a MeshingError: the quality thresholds missed after the first
+    optimiser pass, the wall crossing itself, HXT failing) with the wall remeshed
+    differently (:data:`_WALL_HAUSDORFF_MM`, finer round the failed tetrahedra).
     Returns ``(fluid, labyrinth, bundle, implanted, result, shift, retries, gaps)``: ``bundle``
     without the fibres the fluid crosses, ``gaps`` the wall's opened gaps (:func:`_wall_for_mesh`)."""
-    bundle0, walls_failed, optimizers = bundle, [], _OPTIMIZERS
+    bundle0, walls_failed = bundle, []
     wall, gaps = _wall_for_mesh(cochlea, _WALL_HAUSDORFF_MM[0])
     for attempt in (0, 1):
         fluid, labyrinth = _labyrinth_fluid(cochlea, wall, config, model)
@@ -501,22 +497,15 @@ def _mesh_within_wall(cochlea, implanted, bundle, config: GenerateConfig, model,
                 logger.warning("fibres: all %d cross the labyrinth's fluid; the model has none", len(left_out))
                 bundle = None
         try:
-            out = _volume_mesh(cochlea, implanted, config, model, model_path, wall if fluid is None else fluid,
-                               optimizers)
+            out = _volume_mesh(cochlea, implanted, config, model, model_path, wall if fluid is None else fluid)
             break
         except MeshingError as exc:
             if attempt == 1:
                 raise
-            # The one retry. A sliver HXT cannot avoid on this triangulation (a QualityError
-            # that says where): by the wall, the wall remeshed finer round it; away from it (by
-            # the bone box), the same surfaces meshed again with a Relocate3D pass. HXT failing
-            # or the wall crossing itself: another triangulation of the wall.
+            # The one retry: a sliver HXT and Relocate3D leave on this triangulation (a
+            # QualityError that says where: the wall remeshed finer round it), HXT failing or
+            # the wall crossing itself: another triangulation of the wall.
             where = exc.where if isinstance(exc, QualityError) else np.zeros((0, 3))
-            if len(where) and float(np.abs(wall.signed_distance(where)).min()) > _RELOCATE_BEYOND_MM:
-                logger.info("the mesh failed (%s) %.1f mm or more from the wall; meshing again with a "
-                            "Relocate3D pass", exc, _RELOCATE_BEYOND_MM)
-                optimizers = _RETRY_OPTIMIZERS
-                continue
             logger.info("the mesh failed (%s); meshing again with the wall remeshed%s", exc,
                         f", finer round {len(where)} tetrahedra" if len(where) else "")
             walls_failed.append({"hausdorff_mm": _WALL_HAUSDORFF_MM[0], "error": type(exc).__name__,
@@ -558,8 +547,7 @@ def _labyrinth_fluid(cochlea, wall: TriSurface, config: GenerateConfig,
                    "fluid_volume_mm3": float(fluid.volume), "cochlea_volume_mm3": float(cochlea.lumen.volume)}
 
 
-def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, wall: TriSurface,
-                 optimizers: tuple[str, ...] = _OPTIMIZERS):
+def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, wall: TriSurface):
     """Mesh the implanted cochlea within ``wall`` (the fluid body's remeshed surface:
     :func:`_wall_for_mesh`, or :func:`_labyrinth_fluid`'s), moving the array out a little if
     its cut at the round window fails.
@@ -574,7 +562,7 @@ def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, 
     """
     es = _electrode_surface(implanted)
     options = MeshingOptions(soup=SoupOptions(box_margin=config.box_margin_mm), thresholds=QualityThresholds(),
-                             optimizers=optimizers)
+                             optimizers=_OPTIMIZERS)
     # The array leaves through the basal end of the duct; the mesher lets it through the
     # region named "round_window". The anatomical round window is the scala tympani half of
     # the basal cap; a thick array near the basilar partition can cross the cap just above
@@ -606,7 +594,9 @@ def _volume_mesh(cochlea, implanted, config: GenerateConfig, model, model_path, 
             logger.info("the array's cut failed (%s); retrying with the array moved", exc)
             failed.append({"depth_shift_mm": float(shift), "error": type(exc).__name__, "optimizers": []})
     done = list(result.report.optimizers_run)
-    retries = {"count": len(failed) + sum(len(f["optimizers"]) for f in failed) + len(done),
+    # the first optimiser pass is the normal path's (run only where HXT's mesh misses the
+    # thresholds); every pass beyond it counts
+    retries = {"count": len(failed) + sum(len(f["optimizers"]) for f in failed) + max(0, len(done) - 1),
                "remeshed_with_the_array_moved": failed, "optimizers": done}
     return implanted, result, shift, retries
 

@@ -352,7 +352,8 @@ def test_typed_errors_survive_the_trip_from_a_worker_process():
 
 def test_every_retry_is_recorded_and_a_quality_failure_is_not_retried_here(monkeypatch):
     """Within one wall: a ring in the round-window plane (found before meshing), then a mesh
-    (here faked to report one optimiser pass): 1 array moved + 1 pass. A quality failure is
+    (here faked to report two optimiser passes): 1 array moved + the pass beyond the first;
+    a mesh with the first pass alone has no retry. A quality failure is
     raised at once, without moving the array (the one retry for quality is a wall remeshed
     differently, :func:`_mesh_within_wall`)."""
     from types import SimpleNamespace
@@ -379,15 +380,19 @@ def test_every_retry_is_recorded_and_a_quality_failure_is_not_retried_here(monke
     implanted = insert_array(cochlea, config.electrode, model=model, model_path=path,
                              wall_margin_mm=config.wall_margin_mm)
     wall, _ = pl._wall_for_mesh(cochlea)
-    outcomes = [RoundWindowPlaneError("ring"), SimpleNamespace(report=SimpleNamespace(optimizers_run=("Relocate3D",)))]
+    outcomes = [RoundWindowPlaneError("ring"),
+                SimpleNamespace(report=SimpleNamespace(optimizers_run=("Relocate3D", "")))]
     moved, _, shift, retries = pl._volume_mesh(cochlea, implanted, config, model, path, wall)
     assert shift == pl._DEPTH_SHIFTS_MM[1] == -0.03
     np.testing.assert_allclose(moved.measures["depth_mm"], implanted.measures["depth_mm"] + shift, atol=1e-6)
-    assert calls == [pl._OPTIMIZERS] * 2 and pl._OPTIMIZERS == ()
-    assert retries == {
+    assert calls == [pl._OPTIMIZERS] * 2 and pl._OPTIMIZERS == ("Relocate3D",)
+    assert retries == {  # the array moved once, and the optimiser pass beyond the first
         "count": 2,
         "remeshed_with_the_array_moved": [{"depth_shift_mm": 0.0, "error": "RoundWindowPlaneError", "optimizers": []}],
-        "optimizers": ["Relocate3D"]}
+        "optimizers": ["Relocate3D", ""]}
+    outcomes, calls[:] = [SimpleNamespace(report=SimpleNamespace(optimizers_run=("Relocate3D",)))], []
+    *_, retries = pl._volume_mesh(cochlea, implanted, config, model, path, wall)
+    assert retries["count"] == 0 and retries["optimizers"] == ["Relocate3D"]  # the first pass: no retry
     outcomes, calls[:] = [QualityError("slivers"), None], []
     with pytest.raises(QualityError, match="slivers"):
         pl._volume_mesh(cochlea, implanted, config, model, path, wall)
@@ -400,23 +405,20 @@ def test_every_retry_is_recorded_and_a_quality_failure_is_not_retried_here(monke
 
 def test_a_mesh_that_misses_the_thresholds_is_made_once_more_on_a_wall_remeshed_differently(monkeypatch):
     """The one retry for a failed mesh: the wall remeshed with the second Hausdorff bound
-    (finer round the failed tetrahedra when the error says where), or, when those lie away
-    from the wall, the same wall meshed with a Relocate3D pass; meshed again (recorded,
+    (finer round the failed tetrahedra when the error says where), meshed again (recorded,
     counted); a second failure is raised. The wall's basal cap is
     flattened onto its plane first."""
     import cimodel.pipeline as pl
     from cimodel.errors import MeshingError, QualityError
 
-    walls, outcomes, passes = [], [], []
+    walls, outcomes = [], []
 
-    def fake_volume_mesh(cochlea, implanted, config, model, model_path, wall, optimizers=()):
+    def fake_volume_mesh(cochlea, implanted, config, model, model_path, wall):
         walls.append(wall)
-        passes.append(tuple(optimizers))
         out = outcomes.pop(0)
         if isinstance(out, Exception):
             raise out
-        return implanted, "result", 0.0, {"count": len(optimizers), "remeshed_with_the_array_moved": [],
-                                          "optimizers": list(optimizers)}
+        return implanted, "result", 0.0, {"count": 0, "remeshed_with_the_array_moved": [], "optimizers": []}
 
     monkeypatch.setattr(pl, "_volume_mesh", fake_volume_mesh)
     from cimodel.ssm import default_model
@@ -450,13 +452,6 @@ def test_a_mesh_that_misses_the_thresholds_is_made_once_more_on_a_wall_remeshed_
         return np.median(length[np.linalg.norm(mid - spot, axis=1) < 0.1])
 
     assert edge_near(walls[1]) < 0.75 * edge_near(walls[0])
-    assert passes[-2:] == [(), ()]
-    # failed tetrahedra away from the wall (by the bone box): the same wall, a Relocate3D pass
-    walls.clear()
-    outcomes[:] = [QualityError("a sliver by the box", where=[cochlea.lumen.points.max(axis=0) + 1.5]), "ok"]
-    *_, retries, _ = pl._mesh_within_wall(cochlea, None, None, config, model, None)
-    assert walls[1] is walls[0] and passes[-2:] == [(), ("Relocate3D",)]
-    assert retries["count"] == 1 and retries["optimizers"] == ["Relocate3D"] and retries["wall_remeshed_again"] == []
     walls.clear()
     outcomes[:] = [MeshingError("HXT 3D mesh failed"), QualityError("another")]
     with pytest.raises(QualityError, match="another"):
@@ -548,15 +543,18 @@ def test_a_full_insertion_that_stops_short_is_inserted_again_with_a_thinner_film
     assert result.mesh_report.quality.meets(QualityThresholds())
 
 
-@pytest.mark.slow  # a build with its retry, about 15 s on 2 cores
-def test_a_sliver_by_the_bone_box_gets_a_relocate3d_pass():
-    """Patient 371 of batch seed 2018: its first mesh misses Q_tet min 0.1 at a bone
+@pytest.mark.slow  # a build with its optimiser pass, about 12 s on 2 cores
+def test_a_sliver_by_the_bone_box_is_mended_by_the_first_optimiser_pass():
+    """Patient 371 of batch seed 2018: HXT's mesh misses Q_tet min 0.1 at a bone
     tetrahedron 3.7 mm from the wall, by the bone box (0.061; 0.063 with the wall remeshed
-    again). The retry meshes the same surfaces with a Relocate3D pass: the thresholds met."""
+    again, which is not where it failed). The mesher's one Relocate3D pass, run only when
+    HXT's mesh misses the thresholds, mends it in the same meshing run: no retry (the issue
+    counts optimiser passes beyond the first), the pass recorded."""
     from cimodel.batch import patient_seed
     from cimodel.geometry.quality import QualityThresholds
 
     result = build_model(GenerateConfig(seed=patient_seed(2018, 371), fibers=0, formats=("vtu",)))
     retries = result.summary["retries"]
-    assert retries["count"] == 1 and retries["optimizers"] == ["Relocate3D"] and retries["wall_remeshed_again"] == []
+    assert retries["count"] == 0 and retries["optimizers"] == ["Relocate3D"] and retries["wall_remeshed_again"] == []
     assert result.mesh_report.quality.meets(QualityThresholds())
+    assert result.mesh_report.quality.min > 0.2
