@@ -127,3 +127,24 @@ def test_wall_thickness_sides_and_a_coarse_wall_facing_a_fine_one():
     assert t.min() >= 0.04 - sag_fine and t.max() <= 0.04 + sag_coarse + 1e-9
     with pytest.raises(ConfigError, match="side: expected one of"):
         wall_thickness(*args, side="left")
+
+
+def test_wall_thickness_sides_is_both_sides_at_once():
+    """``wall_thickness_sides`` gives, bit for bit, ``wall_thickness`` outside and inside (a
+    shell of bone inside, two spheres 0.004 mm apart outside)."""
+    from scipy.spatial.transform import Rotation
+
+    from cimodel.geometry.rays import wall_thickness_sides
+    from cimodel.geometry.surface import TriSurface
+
+    pts, faces = _sphere(30)
+    inner = Rotation.from_rotvec([0.011, 0.007, 0.013]).apply(0.97 * pts)
+    other = pts + [2.004, 0.0, 0.0]
+    surf = TriSurface(np.vstack([pts, inner, other]),
+                      np.vstack([faces, faces[:, ::-1] + len(pts), faces + 2 * len(pts)]))
+    args = (surf.points, surf.faces, surf.vertex_normals)
+    outside, inside = wall_thickness_sides(*args, max_mm=0.05)
+    np.testing.assert_array_equal(outside, wall_thickness(*args, max_mm=0.05, side="outside"))
+    np.testing.assert_array_equal(inside, wall_thickness(*args, max_mm=0.05, side="inside"))
+    np.testing.assert_array_equal(np.minimum(outside, inside), wall_thickness(*args, max_mm=0.05))
+    assert np.isfinite(outside).any() and np.isfinite(inside).any()

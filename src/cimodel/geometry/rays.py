@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from .._validation import as_faces, as_points, read_only
 from ..errors import ConfigError
 
-__all__ = ["THICKNESS_SIDES", "RayHits", "cast_ray", "cast_rays", "wall_thickness"]
+__all__ = ["THICKNESS_SIDES", "RayHits", "cast_ray", "cast_rays", "wall_thickness", "wall_thickness_sides"]
 
 #: Relative size below which a ray counts as parallel to a triangle's plane.
 _PARALLEL = 1e-12
@@ -201,15 +201,50 @@ def wall_thickness(points: np.ndarray, faces: np.ndarray, normals: np.ndarray, *
     -------
     (n,) float64, mm
     """
+    pts, fcs, nrm, reach = _thickness_inputs(points, faces, normals, max_mm)
+    if side not in THICKNESS_SIDES:
+        raise ConfigError(f"side: expected one of {THICKNESS_SIDES}, got {side!r}")
+    signs = {"outside": (1.0,), "inside": (-1.0,), "both": (1.0, -1.0)}[side]
+    found = _thickness_by_sign(pts, fcs, nrm, reach, signs)
+    return found[signs[0]] if len(signs) == 1 else np.minimum(found[1.0], found[-1.0])
+
+
+def wall_thickness_sides(points: np.ndarray, faces: np.ndarray, normals: np.ndarray, *,
+                         max_mm: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`wall_thickness` outside and inside at once, from one search for candidates.
+
+    Parameters
+    ----------
+    points : (n, 3) float, mm
+    faces : (m, 3) int
+    normals : (n, 3) float
+        Unit vertex normals.
+    max_mm : float, mm
+        Farthest thickness measured (default 0.2).
+
+    Returns
+    -------
+    outside, inside : (n,) float64, mm
+    """
+    pts, fcs, nrm, reach = _thickness_inputs(points, faces, normals, max_mm)
+    found = _thickness_by_sign(pts, fcs, nrm, reach, (1.0, -1.0))
+    return found[1.0], found[-1.0]
+
+
+def _thickness_inputs(points, faces, normals, max_mm):
     pts = as_points(points, "points")
     fcs = as_faces(faces, "faces", n_points=len(pts))
     nrm = as_points(normals, "normals", n=len(pts))
     reach = float(max_mm)
     if not (math.isfinite(reach) and reach > 0):
         raise ConfigError(f"max_mm: expected a positive number of mm, got {max_mm!r}")
-    if side not in THICKNESS_SIDES:
-        raise ConfigError(f"side: expected one of {THICKNESS_SIDES}, got {side!r}")
-    out = np.full(len(pts), np.inf)
+    return pts, fcs, nrm, reach
+
+
+def _thickness_by_sign(pts: np.ndarray, fcs: np.ndarray, nrm: np.ndarray, reach: float,
+                       signs: tuple[float, ...]) -> dict[float, np.ndarray]:
+    """The thickness ``(n,)`` along ``sign`` times each vertex normal, for each sign."""
+    out = {sign: np.full(len(pts), np.inf) for sign in signs}
     if not len(fcs):
         return out
     tri = pts[fcs]
@@ -239,10 +274,10 @@ def wall_thickness(points: np.ndarray, faces: np.ndarray, normals: np.ndarray, *
     across = np.linalg.norm(w - along[:, None] * nrm[ray], axis=1)
     close = (across <= radius[face]) & (np.abs(along) <= reach + radius[face])
     ray, face, along = ray[close], face[close], along[close]
-    for sign in {"outside": (1.0,), "inside": (-1.0,), "both": (1.0, -1.0)}[side]:
+    for sign in signs:
         ahead = sign * along >= -radius[face]
         r, f = ray[ahead], face[ahead]
         t, _ = _hits(tri[f], pts[r], sign * nrm[r])
         ok = np.isfinite(t) & (t > _SELF_MM) & (t <= reach)
-        np.minimum.at(out, r[ok], t[ok])
+        np.minimum.at(out[sign], r[ok], t[ok])
     return out

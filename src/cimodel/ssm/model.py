@@ -36,7 +36,7 @@ from ..anatomy.labyrinth import (
 )
 from ..errors import ConfigError, ShapeModelError
 from ..geometry.intersections import find_intersections
-from ..geometry.rays import wall_thickness
+from ..geometry.rays import wall_thickness, wall_thickness_sides
 from ..geometry.surface import TriSurface
 from .labyrinth import LabyrinthBlock
 from .pca import WeightsClippedWarning, check_mode_weights, principal_modes, truncated_normal
@@ -352,8 +352,7 @@ class ShapeModel:
                 return f"its lumen comes {r:.3f} mm from the modiolar axis (limit {MIN_BONE_MM} mm)"
         args = (lumen.points, lumen.faces, lumen.vertex_normals)
         if float(wall_thickness(*args, max_mm=FOLD_MM).min()) < FOLD_MM:
-            bone = wall_thickness(*args, max_mm=FOLD_MM, side="outside")
-            fluid = wall_thickness(*args, max_mm=FOLD_MM, side="inside")
+            bone, fluid = wall_thickness_sides(*args, max_mm=FOLD_MM)
             folded = np.flatnonzero(np.isfinite(bone) & np.isfinite(fluid))
             if len(folded):
                 k = folded[np.argmin(np.minimum(bone, fluid)[folded])]

@@ -35,7 +35,7 @@ from scipy.spatial import cKDTree
 from .._validation import check_positive, check_range
 from ..errors import ConfigError, MeshingError
 from ..geometry.quality import triangle_mean_ratio
-from ..geometry.rays import wall_thickness
+from ..geometry.rays import wall_thickness, wall_thickness_sides
 from ..geometry.surface import TriSurface, unique_edges
 from .soup import on_grid
 
@@ -123,8 +123,7 @@ def open_gaps(surface: TriSurface, gap: float = MIN_GAP_MM, *, fixed_vertices: n
     current = surface
     for rounds in range(1, _GAP_ROUNDS + 1):
         nrm = current.vertex_normals
-        outside = wall_thickness(pts, current.faces, nrm, max_mm=g, side="outside")
-        inside = wall_thickness(pts, current.faces, nrm, max_mm=g, side="inside")
+        outside, inside = wall_thickness_sides(pts, current.faces, nrm, max_mm=g)
         thinnest = float(min(outside.min(), inside.min()))
         first = thinnest if first is None else first
         if thinnest >= 0.95 * g:
